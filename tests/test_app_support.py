@@ -22,7 +22,8 @@ from test_inverse_support import fake_solver
 
 __all__ = ["make_session", "live_server", "chromium_args", "wait_for", "real_chain_available"]
 
-#: Debian's chromium with the flags TOOLCHAIN.md found to work headless here.
+#: Debian's chromium with the flags it needs to run headless as root in a container
+#: (no sandbox, no GPU, no background network traffic).
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 

@@ -57,7 +57,8 @@ def test_table1_geometry_first_pass():
     # Table 1, row 1: l_a = 45 - 7.6 = 37.4 mm gives delta_e = 22.8 mm (15 segments).
     prof = planar_profile(N, L0, A, 37.4 * MM)
     assert deflection_of(prof) == pytest.approx(22.8 * MM, rel=0.10)
-    # DESIGN.md: a = 4.5 mm and the 45 mm backbone give about 22.7 mm.
+    # docs/design-gaps.md (forward kinematics): eq. (10)'s closed form with a = 4.5 mm and
+    # the 45 mm backbone gives 22.7 mm.
     assert deflection_of(prof) == pytest.approx(22.7 * MM, abs=0.05 * MM)
     assert prof.tip[0] > 0  # toward the muscle
     assert prof.clamped == 0
@@ -148,7 +149,7 @@ def test_fourbar_form_as_printed():
     s = math.sin(N * a / 2) / math.sin(a / 2)
     assert prof.tip[0] == pytest.approx(dl0 * s * math.sin((N + 1) * a / 2), rel=1e-12)
     assert prof.tip[1] == pytest.approx(dl0 * s * math.cos((N + 1) * a / 2), rel=1e-12)
-    # DESIGN.md: as printed the form gives only a few mm for Table 1's first pass.
+    # docs/design-gaps.md: as printed, eq. (11)-(13) give 3.4 mm for Table 1's first pass.
     assert deflection_of(prof) < 6 * MM
 
 
@@ -185,7 +186,7 @@ def test_segment_bad_input():
 
 def test_beam_gain_from_the_stated_stiffness():
     # Section 4: 0.1 N at the tip gives 15 mm over L = 50 mm, F = M / a with a = 4.5 mm:
-    # F*/delta_e = 3 EI / (L^2 a) = 0.1 N L / (15 mm a) = 0.0741 N/mm (DESIGN.md: 0.074).
+    # F*/delta_e = 3 EI / (L^2 a) = 0.1 N L / (15 mm a) = 0.0741 N/mm.
     assert beam_gain(D) * MM == pytest.approx(0.1 * 50 / (15 * 4.5), rel=1e-9)
 
 

@@ -38,7 +38,8 @@ def test_ideal_reaches_locking_angle():
 
 
 def test_ideal_blocked_force_physics_check():
-    # DESIGN.md physics check: a 1.1 mm tube (r = 0.55 mm, no gap) with a 36 deg braid
+    # Physics check (docs/design-gaps.md, "Physical bounds"):
+    # a 1.1 mm tube (r = 0.55 mm, no gap) with a 36 deg braid
     # holds about 1.8 N at 689.4 kPa at its rest length. Closed form:
     # F = P pi r^2 (3 cos^2 - 1) / sin^2 = 689.4e3 * pi * 0.55e-3^2 * 2.788 = 1.827 N.
     m = MUSCLE.replace(initial_gap=0.0)

@@ -84,7 +84,8 @@ def test_stiffness_at_110_psi_reported():
 
 
 def test_frictionless_braid_collapses_under_table1_load():
-    # Physics check (DESIGN.md): virtual work bounds a conservative muscle's force by the
+    # Physics check (docs/design-gaps.md, "Physical bounds"):
+    # virtual work bounds a conservative muscle's force by the
     # ideal braid's P dV/dl, ~0.9 N at 6.9 mm here, so 1.69 N leaves almost no contraction.
     m = MUSCLE.replace(braid_friction=0.0)
     free = float(IMPROVED.contraction(m, P100PSI))
@@ -105,7 +106,8 @@ def test_crossover_contact_law_contracts_less():
 # --------------------------------------------------------------------------- hocking
 
 def test_hocking_physics_check():
-    # DESIGN.md physics check: neo-Hookean bladder, E = 0.35 MPa: ~11.7 mm free at 689.4 kPa,
+    # Physics check (docs/design-gaps.md, "Physical bounds"):
+    # neo-Hookean bladder, E = 0.35 MPa: ~11.7 mm free at 689.4 kPa,
     # ~9.1 mm with two 5 mm non-contracting frustums, ~7.5 mm with E = 1 MPa, and almost
     # nothing left under 1.69 N.
     h = get_model("hocking")

@@ -10,8 +10,10 @@ Every field carries, in its metadata, the unit a person reads it in and the
 factor to SI; the TOML files (:func:`load_design`, :func:`save_design`) and the
 command line use those units (mm, kPa, MPa, degrees), the library uses SI.
 
-:data:`PAPER_PROTOTYPE` is the device of the paper (Ashwin & Ghosal,
-``shared/seed``); its source is ``presets/paper_prototype.toml``, which cites
+:data:`PAPER_PROTOTYPE` is the device of the paper (Ashwin K. P. and A. Ghosal,
+"A soft-robotic end-effector for independently actuating endoscopic
+catheters", ASME Journal of Mechanisms and Robotics, JMR-19-1015); its source
+is ``presets/paper_prototype.toml``, which cites
 the paper for each stated number and marks the ones that were fitted.
 """
 
@@ -164,8 +166,9 @@ class MuscleGeometry:
 class EndEffectorDesign:
     """The end-effector: backbone, three muscles around it, and the pressure limits.
 
-    Frames (DESIGN.md): base at the origin, z along the un-actuated axis toward
-    the tip, x/y the front-view plane; muscle angles are measured from +x.
+    Frames (docs/architecture.md, "Conventions"): base at the origin, z along
+    the un-actuated axis toward the tip, x/y the front-view plane; muscle angles
+    are measured from +x.
     """
 
     muscle: MuscleGeometry

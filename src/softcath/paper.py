@@ -1,7 +1,7 @@
 """The paper's stated numbers, each with the place it is stated: the one copy softcath uses.
 
 Ashwin K. P. and A. Ghosal, "A soft-robotic end-effector for independently
-actuating endoscopic catheters" (``shared/seed`` in the project's workspace).
+actuating endoscopic catheters", ASME Journal of Mechanisms and Robotics (JMR-19-1015).
 Every value is as printed in the paper (its units, its rounding).
 :data:`PAPER` holds the results the report compares with; :data:`CONDITIONS`
 the inputs of the paper's experiments (pressures, loads, lengths), so that

@@ -1,7 +1,7 @@
 """What every MPAM model shares: the result dataclass, the protocol, input checks, a solver.
 
 All quantities are SI: pressures in Pa, forces in N, lengths in m, angles in
-rad. Contraction is positive when the muscle shortens (DESIGN.md, frames).
+rad. Contraction is positive when the muscle shortens (docs/architecture.md, frames).
 """
 
 from __future__ import annotations

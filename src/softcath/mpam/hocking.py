@@ -24,9 +24,9 @@ is taken by complex-step differentiation, exact to rounding.
 
 End frustums: only the middle ``l_0 - 2 phi`` of the muscle is modelled as
 braid-and-bladder; the two end frustums of length phi keep their length (the
-cone ends of DESIGN.md's physics check). The bladder is taken to fill the
-braid at rest (no gap; Hocking's model has none). ``mooney_fraction`` is
-C01 / (C10 + C01), 0 for neo-Hookean (the default).
+cone ends of the physics check in docs/design-gaps.md, "Physical bounds").
+The bladder is taken to fill the braid at rest (no gap; Hocking's model has
+none). ``mooney_fraction`` is C01 / (C10 + C01), 0 for neo-Hookean (the default).
 
 With E -> 0 and phi = 0 this is the ideal model of :mod:`.ideal` (with the
 braid radius r_o).

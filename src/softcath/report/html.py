@@ -78,7 +78,8 @@ def render_html(rep) -> str:
              "</head><body>",
              "<h1>softcath reproduces the paper</h1>",
              "<p>Ashwin K. P. and A. Ghosal, <i>A soft-robotic end-effector for independently "
-             "actuating endoscopic catheters</i>. Every softcath number on this page was "
+             "actuating endoscopic catheters</i>, ASME Journal of Mechanisms and Robotics "
+             "(JMR-19-1015). Every softcath number on this page was "
              f"computed when the page was built, from the model alone (MPAM model "
              f"<b>{_e(rep.model)}</b>); the paper's numbers come from one table in "
              "<code>softcath.paper</code>, each with its section, figure or table. "

@@ -8,7 +8,7 @@ then the right camera's pose relative to the left with the intrinsics held
 (:func:`cv2.stereoCalibrateExtended`).
 
 **The base frame.** The camera file refers both cameras to the end-effector's
-base frame (DESIGN.md: base at the origin, z along the un-actuated axis). One
+base frame (docs/architecture.md: base at the origin, z along the un-actuated axis). One
 of the pairs (``base_pair``) shows the board lying in the base plane, printed
 side toward the cameras. From it:
 

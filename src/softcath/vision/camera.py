@@ -4,7 +4,7 @@ The paper measures the end-effector's pose with two cameras and multiple-view
 geometry (section 4.1, ref. [45] Hartley & Zisserman). A :class:`Camera` holds
 the intrinsics ``K`` (pixels), the distortion coefficients in OpenCV's order
 (k1, k2, p1, p2[, k3[, k4, k5, k6]]) and the extrinsics ``R``, ``t`` that map
-a point of the end-effector's base frame (DESIGN.md: base at the origin, z
+a point of the end-effector's base frame (docs/architecture.md: base at the origin, z
 along the un-actuated axis) into that camera: ``x_cam = R @ x_base + t``.
 Everything is SI (``t`` in metres); the camera file speaks millimetres
 (``t_mm``), as every file of softcath does.

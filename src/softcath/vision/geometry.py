@@ -100,7 +100,7 @@ def constant_curvature_backbone(length: float, bend: float, plane: float = 0.0,
 
     ``length`` is the arc length (m), ``bend`` the total bending angle (rad)
     between the base and tip tangents, ``plane`` the direction of bending from
-    +x (rad), as in the frames of DESIGN.md. The planar arc is the forward
+    +x (rad), as in the frames of docs/architecture.md. The planar arc is the forward
     kinematics' closed form (:func:`softcath.kinematics.constant_curvature_profile`,
     curvature (l0 - la) / (a l0)), turned into the bending plane; the vision
     tests use it as ground truth independent of the segment solver.
