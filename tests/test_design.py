@@ -8,17 +8,22 @@ import pytest
 from softcath.design import (
     LOCKING_ANGLE,
     PAPER_PROTOTYPE,
+    PAPER_SCHEME,
+    PRESETS,
     design_from_dict,
     design_to_dict,
     flexural_rigidity_from_tip_load,
     load_design,
+    load_preset,
     save_design,
 )
 from softcath.errors import InputError
 
 
-def test_preset_stated_values():
-    m = PAPER_PROTOTYPE.muscle
+@pytest.mark.parametrize("preset", PRESETS)
+def test_preset_stated_values(preset):
+    d = load_preset(preset)
+    m = d.muscle
     # Fig. 6-8 captions: alpha = 36 deg, r_i = 0.25 mm, r_o = 0.55 mm, r_n = 0.04 mm,
     # m = 30, phi = 5 mm, E = 0.35 MPa, nu = 0.499; section 2: 45 mm MPAM.
     assert m.length == pytest.approx(45e-3)
@@ -30,7 +35,6 @@ def test_preset_stated_values():
     assert m.frustum_length == pytest.approx(5e-3)
     assert m.bladder_modulus == pytest.approx(0.35e6)
     assert m.poisson_ratio == pytest.approx(0.499)
-    d = PAPER_PROTOTYPE
     # Section 4: muscles at 307.5, 219 and 75 degrees; 15 segments (section 4.1).
     np.testing.assert_allclose(np.degrees(d.muscle_angles), [307.5, 219.0, 75.0])
     assert d.segments == 15
@@ -43,7 +47,8 @@ def test_flexural_rigidity_from_paper_tip_load():
     # Section 4: 0.1 N at the tip deflects ~15 mm; section 2: 50 mm long.
     ei = flexural_rigidity_from_tip_load(0.1, 15e-3, 50e-3)
     assert ei == pytest.approx(0.1 * 0.05**3 / (3 * 0.015))
-    assert PAPER_PROTOTYPE.flexural_rigidity == pytest.approx(ei, rel=1e-9)
+    # The paper's scheme (section 4, step 4) uses exactly this EI.
+    assert PAPER_SCHEME.flexural_rigidity == pytest.approx(ei, rel=1e-9)
 
 
 def test_locking_angle():
@@ -137,9 +142,10 @@ def test_braid_friction_field():
     # softcath's addition to the paper's symbols (docs/mpam-model.md): a dimensionless
     # friction coefficient >= 0, default 0 (frictionless braid), in the TOML as
     # braid_friction without a unit suffix.
-    m = PAPER_PROTOTYPE.muscle
+    # Only the paper-scheme reproduction holds its load step by friction.
+    m = PAPER_SCHEME.muscle
     assert m.braid_friction == pytest.approx(0.2)
-    assert design_to_dict(PAPER_PROTOTYPE)["muscle"]["braid_friction"] == pytest.approx(0.2)
+    assert design_to_dict(PAPER_SCHEME)["muscle"]["braid_friction"] == pytest.approx(0.2)
     with pytest.raises(InputError, match="braid_friction"):
         m.replace(braid_friction=-0.1)
     from softcath.design import MuscleGeometry
@@ -149,3 +155,35 @@ def test_braid_friction_field():
                                          "frustum_length", "bladder_modulus", "poisson_ratio",
                                          "braid_modulus", "initial_gap")}
     assert MuscleGeometry(**plain).braid_friction == 0.0
+
+
+def test_presets_named_and_labelled():
+    from importlib import resources
+
+    assert PRESETS[0] == "paper_prototype"
+    assert load_preset("paper_scheme") == PAPER_SCHEME
+    assert load_preset("paper_prototype") == PAPER_PROTOTYPE
+    text = resources.files("softcath").joinpath("presets", "paper_scheme.toml").read_text()
+    assert "PAPER-SCHEME REPRODUCTION" in text
+    # Section 4.1 / Table 1: the scheme's offset 4.5 mm, kept with the section 3.1 law.
+    assert PAPER_SCHEME.muscle_offset == pytest.approx(4.5e-3)
+    assert PAPER_SCHEME.muscle.law == "improved"
+    with pytest.raises(InputError, match="unknown preset 'nope'"):
+        load_preset("nope")
+
+
+def test_law_field_round_trip(tmp_path):
+    path = tmp_path / "d.toml"
+    changed = PAPER_SCHEME.replace(muscle=PAPER_SCHEME.muscle.replace(law="ideal"))
+    save_design(changed, path)
+    assert 'law = "ideal"' in path.read_text()
+    assert load_design(path).muscle.law == "ideal"
+    with pytest.raises(InputError, match="law"):
+        PAPER_SCHEME.muscle.replace(law="")
+    data = design_to_dict(PAPER_SCHEME)
+    data["muscle"]["law"] = 3
+    with pytest.raises(InputError, match="must be a name"):
+        design_from_dict(data)
+    # Files written before the key existed are the section 3.1 model.
+    del data["muscle"]["law"]
+    assert design_from_dict(data).muscle.law == "improved"

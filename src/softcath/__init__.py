@@ -9,7 +9,14 @@ only numpy and scipy; the rest are extras.
 
 from importlib.metadata import PackageNotFoundError, version
 
-from .design import PAPER_PROTOTYPE, EndEffectorDesign, MuscleGeometry, load_design, save_design
+from .design import (
+    PAPER_PROTOTYPE,
+    PAPER_SCHEME,
+    EndEffectorDesign,
+    MuscleGeometry,
+    load_design,
+    save_design,
+)
 from .errors import ConvergenceError, InputError, SoftcathError
 
 try:
@@ -19,6 +26,7 @@ except PackageNotFoundError:  # running from a source tree without installing
 
 __all__ = [
     "PAPER_PROTOTYPE",
+    "PAPER_SCHEME",
     "EndEffectorDesign",
     "MuscleGeometry",
     "load_design",

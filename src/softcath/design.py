@@ -33,6 +33,9 @@ __all__ = [
     "MuscleGeometry",
     "EndEffectorDesign",
     "PAPER_PROTOTYPE",
+    "PAPER_SCHEME",
+    "PRESETS",
+    "load_preset",
     "LOCKING_ANGLE",
     "MUSCLE_NAMES",
     "load_design",
@@ -124,8 +127,15 @@ class MuscleGeometry:
     # (section 3.1); softcath.mpam.thick_cylinder uses it for the load path.
     braid_friction: float = _q("", 1.0, "friction coefficient mu holding the braid angle "
                                "under load (0: frictionless braid)", low=0.0, default=0.0)
+    # Which load law of softcath.mpam the design's numbers belong to: the
+    # fitted values only mean something together with the law they were fitted
+    # with. Files without the key are the paper's section 3.1 model.
+    law: str = field(default="improved", metadata={
+        "text": True, "doc": "MPAM load law (softcath.mpam model name) the values belong to"})
 
     def __post_init__(self) -> None:
+        if not isinstance(self.law, str) or not self.law.strip():
+            raise InputError(f"law must be the name of an MPAM model, got {self.law!r}")
         if isinstance(self.strand_count, float) and self.strand_count.is_integer():
             object.__setattr__(self, "strand_count", int(self.strand_count))
         if not isinstance(self.strand_count, int) or isinstance(self.strand_count, bool):
@@ -243,6 +253,9 @@ def _section_to_dict(obj) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for f in fields(obj):
         meta = f.metadata
+        if meta.get("text"):
+            out[f.name] = getattr(obj, f.name)
+            continue
         if "unit" not in meta:
             continue
         value = getattr(obj, f.name)
@@ -265,6 +278,9 @@ def _section_from_dict(cls, data: dict[str, Any], section: str) -> dict[str, Any
     known = {}
     for f in fields(cls):
         meta = f.metadata
+        if meta.get("text"):
+            known[f.name] = f
+            continue
         if "unit" not in meta:
             continue
         key = f.name if not meta["unit"] else f"{f.name}_{_unit_suffix(meta['unit'])}"
@@ -276,6 +292,11 @@ def _section_from_dict(cls, data: dict[str, Any], section: str) -> dict[str, Any
                 f"unknown key {key!r} in [{section}]; known keys: {', '.join(sorted(known))}"
             )
         f = known[key]
+        if f.metadata.get("text"):
+            if not isinstance(value, str):
+                raise InputError(f"{key} in [{section}] must be a name (text), got {value!r}")
+            kwargs[f.name] = value
+            continue
         scale = f.metadata["scale"]
         if isinstance(value, list):
             kwargs[f.name] = tuple(float(v) * scale for v in value)
@@ -354,10 +375,26 @@ def save_design(design: EndEffectorDesign, path: str | Path, header: str = "") -
     Path(path).write_text(dumps_toml(design_to_dict(design), header), encoding="utf-8")
 
 
-def _load_preset(name: str) -> EndEffectorDesign:
+#: The named designs shipped with softcath (``presets/NAME.toml``), the default first:
+#: ``paper_prototype`` is the paper's device with physically possible values;
+#: ``paper_scheme`` holds the values the paper's own scheme (eq. (10) and the
+#: section 4 iteration) needs to reproduce Table 1, some outside the device.
+PRESETS: tuple[str, ...] = ("paper_prototype", "paper_scheme")
+
+
+def load_preset(name: str) -> EndEffectorDesign:
+    """The shipped design called ``name`` (one of :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise InputError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
     text = resources.files("softcath").joinpath("presets", f"{name}.toml").read_text("utf-8")
     return design_from_dict(tomllib.loads(text))
 
 
 #: The paper's prototype (sections 2-4, Fig. 6-8); see ``presets/paper_prototype.toml``.
-PAPER_PROTOTYPE: EndEffectorDesign = _load_preset("paper_prototype")
+PAPER_PROTOTYPE: EndEffectorDesign = load_preset("paper_prototype")
+
+#: The paper-scheme reproduction: the values with which the paper's eq. (10)
+#: and its section 4 iteration reproduce Table 1 (``presets/paper_scheme.toml``).
+#: Not a physical device: its muscle offset lies outside the 8 mm body and its
+#: load step is held by braid friction (docs/design-gaps.md).
+PAPER_SCHEME: EndEffectorDesign = load_preset("paper_scheme")
