@@ -27,7 +27,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError, format_interval
+from .errors import InputError, check_writable_path, format_interval
+from .fileio import write_private_text
 
 __all__ = [
     "MuscleGeometry",
@@ -47,6 +48,10 @@ __all__ = [
 
 #: The braid angle at which a McKibben muscle stops contracting, arctan(sqrt(2)) = 54.7356 deg.
 LOCKING_ANGLE = math.atan(math.sqrt(2.0))
+
+#: Most backbone segments a design may ask for. The paper uses 15 (section 4); a bound
+#: keeps a typo (10^8 segments) from exhausting memory instead of failing with a message.
+MAX_SEGMENTS = 2000
 
 #: Names of the three muscles, in the order of every pressure triple (paper, section 4).
 MUSCLE_NAMES = ("R", "G", "B")
@@ -86,9 +91,8 @@ def _validate(obj) -> None:
             too_low = lo is not None and (v <= lo if meta["low_open"] else v < lo)
             too_high = hi is not None and (v >= hi if meta["high_open"] else v > hi)
             if too_low or too_high:
-                raise InputError(
-                    f"{f.name} = {shown:.6g} {unit} is out of range; allowed {allowed} {unit}"
-                )
+                u = f" {unit}" if unit else ""
+                raise InputError(f"{f.name} = {shown:.6g}{u} is out of range; allowed {allowed}{u}")
 
 
 @dataclass(frozen=True)
@@ -193,7 +197,7 @@ class EndEffectorDesign:
     muscle_angles: tuple[float, float, float] = _q(
         "deg", math.pi / 180, "directions of muscles R, G, B from +x", low=-2 * math.pi,
         high=2 * math.pi)
-    segments: int = _q("", 1.0, "number n of backbone segments", low=1.0)
+    segments: int = _q("", 1.0, "number n of backbone segments", low=1.0, high=MAX_SEGMENTS)
     max_pressure: float = _q("kPa", 1e3, "largest pressure ever sent to a valve", low=0.0,
                              low_open=True)
     transducer_range: float = _q("kPa", 1e3, "full scale of the pressure transducer",
@@ -363,6 +367,9 @@ def load_design(path: str | Path) -> EndEffectorDesign:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"cannot read design file {str(p)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"design file {str(p)!r} is not UTF-8 text (byte {exc.start}); "
+                         "TOML files must be UTF-8") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -370,9 +377,15 @@ def load_design(path: str | Path) -> EndEffectorDesign:
     return design_from_dict(data)
 
 
-def save_design(design: EndEffectorDesign, path: str | Path, header: str = "") -> None:
-    """Write ``design`` as TOML in file units; :func:`load_design` reads it back exactly."""
-    Path(path).write_text(dumps_toml(design_to_dict(design), header), encoding="utf-8")
+def save_design(design: EndEffectorDesign, path: str | Path, header: str = "") -> Path:
+    """Write ``design`` as TOML in file units; :func:`load_design` reads it back exactly.
+
+    A new file is readable by its owner and group only (0640, less the umask); a path
+    that is a folder or cannot be written is refused with :class:`InputError`.
+    """
+    out = check_writable_path(path, "design file")
+    write_private_text(out, dumps_toml(design_to_dict(design), header), mode=0o640)
+    return out
 
 
 #: The named designs shipped with softcath (``presets/NAME.toml``), the default first:

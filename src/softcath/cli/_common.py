@@ -15,7 +15,51 @@ import numpy as np
 from ..errors import BackendError, ConvergenceError, InputError, SoftcathError
 
 __all__ = ["ArgumentParser", "Output", "add_command", "load_design_arg", "to_jsonable",
-           "run_handler", "format_table", "parse_named_values"]
+           "run_handler", "format_table", "parse_named_values", "plot_file", "PLOT_SUFFIXES"]
+
+#: Picture formats ``--plot`` writes (matplotlib picks the format from the suffix).
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def plot_file(value: str) -> str:
+    """``--plot``'s argparse type: a writable picture file, ``.png`` added when no suffix.
+
+    Checked when the command line is read, before any work: a folder or an
+    unwritable place is refused in one line (exit 2; a missing folder is created
+    when the plot is written), and the name printed afterwards is the file that
+    was written.
+    """
+    from pathlib import Path
+
+    from ..errors import check_writable_path
+
+    if not value:
+        raise argparse.ArgumentTypeError("needs a file name, got ''")
+    p = Path(value)
+    if p.is_dir():
+        raise argparse.ArgumentTypeError(f"{value!r} is a folder; give a file name such as "
+                                         f"{str(p / 'plot.png')!r}")
+    if p.suffix.lower() not in PLOT_SUFFIXES:
+        if p.suffix:
+            raise argparse.ArgumentTypeError(
+                f"{value!r}: unknown picture format {p.suffix!r}; use one of "
+                f"{', '.join(PLOT_SUFFIXES)}")
+        p = p.with_name(p.name + ".png")
+    # The plot's folder is created if missing (softcath.plotting.save_figure): check the
+    # nearest folder that exists.
+    existing = p.parent if str(p.parent) else Path(".")
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise argparse.ArgumentTypeError(f"cannot write {value!r}: {str(existing)!r} is a file, "
+                                         "not a folder")
+    if not p.parent.exists():
+        return str(p)
+    try:
+        check_writable_path(p, "plot")
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return str(p)
 
 
 class ArgumentParser(argparse.ArgumentParser):

@@ -21,5 +21,6 @@ def _show(args) -> Output:
 
 def _save(args) -> Output:
     design = load_design_arg(args)
-    save_design(design, args.out, header="softcath design file (units in each key's suffix)")
-    return Output({"written": args.out}, f"wrote {args.out}")
+    out = save_design(design, args.out,
+                      header="softcath design file (units in each key's suffix)")
+    return Output({"written": str(out)}, f"wrote {out}")

@@ -13,7 +13,7 @@ import math
 
 from ..errors import check_range
 from ..plotting import pyplot, save_figure
-from ._common import Output, add_command, format_table, load_design_arg
+from ._common import Output, add_command, format_table, load_design_arg, plot_file
 
 __all__ = ["register"]
 
@@ -34,7 +34,8 @@ def register(sub) -> None:
     p.add_argument("--from-kpa", type=float, default=0.0, help="starting pressure (kPa)")
     p.add_argument("--duration-ms", type=float, default=1000.0,
                    help="how long to record after the step (ms, 50..30000)")
-    p.add_argument("--plot", metavar="FILE.png", default=None, help="draw the response")
+    p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
+                   help="draw the response")
     p.add_argument("--no-trace", action="store_true", help="leave the trace out of --json")
 
     p = add_command(inner, "watchdog", _watchdog,
@@ -42,7 +43,7 @@ def register(sub) -> None:
     _backend_flag(p, "simavr only")
     p.add_argument("--pressure-kpa", type=float, default=689.4,
                    help="pressure of every muscle before the host goes silent (kPa)")
-    p.add_argument("--plot", metavar="FILE.png", default=None, help="draw the vent")
+    p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file, help="draw the vent")
 
     p = add_command(inner, "fault", _fault, "inject a fault and report what the firmware did")
     _backend_flag(p, "simavr only")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 from ..errors import InputError
-from ._common import Output, add_command, format_table, load_design_arg
+from ._common import Output, add_command, format_table, load_design_arg, plot_file
 
 __all__ = ["register"]
 
@@ -46,7 +46,7 @@ def register(sub) -> None:
                    help="circle centre, mm (default 0 0)")
     p.add_argument("--radius-mm", type=float, default=None,
                    help="circle radius, mm (default: 80%% of the hexagon's inradius)")
-    p.add_argument("--plot", metavar="FILE.png", default=None,
+    p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="also draw the path and the pressures (matplotlib)")
 
     p = add_command(sub, "ik-accuracy", _accuracy, "angular and distance error of both IK "

@@ -12,7 +12,14 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES
 from ..errors import InputError
-from ._common import Output, add_command, format_table, load_design_arg, parse_named_values
+from ._common import (
+    Output,
+    add_command,
+    format_table,
+    load_design_arg,
+    parse_named_values,
+    plot_file,
+)
 
 __all__ = ["register"]
 
@@ -113,8 +120,6 @@ def _workspace(args: argparse.Namespace) -> Output:
     from ..kinematics.equilibrium import default_model_name
 
     design = load_design_arg(args)
-    if args.samples < 2:
-        raise InputError(f"--samples must be a whole number >= 2, got {args.samples}")
     ws = workspace(design, samples=args.samples, method=args.method, combine=args.combine)
     pairs = ("RG", "GB", "BR")
     data = {
@@ -174,7 +179,7 @@ def register(sub) -> None:
                    help=_COMBINE_HELP)
     p.add_argument("--segments", type=int, default=None,
                    help="number of backbone segments (default: the design's, 15)")
-    p.add_argument("--plot", metavar="FILE.png", default=None,
+    p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="draw the pose in two views (like Fig. 15-18)")
     w = add_command(sub, "workspace", _workspace,
                     "tip workspace over the pressure range: hexagon, A_i, largest deflection")
@@ -184,5 +189,5 @@ def register(sub) -> None:
                    help="segment solver (see softcath fk --help)")
     w.add_argument("--combine", choices=COMBINE_METHODS, default=DEFAULT_COMBINE,
                    help=_COMBINE_HELP)
-    w.add_argument("--plot", metavar="FILE.png", default=None,
+    w.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="draw Fig. 20 (deflection vs pressure) and Fig. 21 (workspace)")

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import InputError, check_range
 from ..paper import paper
-from ._common import Output, add_command, format_table, load_design_arg
+from ._common import Output, add_command, format_table, load_design_arg, plot_file
 
 __all__ = ["register"]
 
@@ -38,7 +38,7 @@ def register(sub) -> None:
                    help="last pressure (kPa; default: the design's max pressure, 827)")
     p.add_argument("--points", type=int, default=84, help="number of pressures (2..100000)")
     p.add_argument("--force-n", type=float, default=0.0, help="axial tensile load (N)")
-    p.add_argument("--plot", metavar="FILE.png", default=None,
+    p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="draw all four models (and the paper's points) to this PNG")
 
     p = add_command(inner, "stiffness", _stiffness,
@@ -49,7 +49,7 @@ def register(sub) -> None:
     p.add_argument("--max-force-n", type=float, default=2.0,
                    help="largest load of the curve (N)")
     p.add_argument("--points", type=int, default=41, help="number of loads (2..10000)")
-    p.add_argument("--plot", metavar="FILE.png", default=None,
+    p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="draw the force-displacement curve to this PNG")
 
 

@@ -10,7 +10,7 @@ import math
 import sys
 
 from ..errors import InputError
-from ._common import Output, add_command, format_table, load_design_arg
+from ._common import Output, add_command, format_table, load_design_arg, plot_file
 
 __all__ = ["register"]
 
@@ -37,7 +37,7 @@ def register(sub) -> None:
                    help="MPAM model (default: the paper's improved model)")
     p.add_argument("--out", metavar="FILE.toml", default=None,
                    help="write the calibrated design here")
-    p.add_argument("--plot", metavar="FILE.png", default=None,
+    p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="draw measurements and the model before and after")
     p.add_argument("--max-evaluations", type=int, default=200,
                    help="cap on model evaluations of the solver (default 200)")

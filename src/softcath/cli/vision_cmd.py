@@ -14,7 +14,14 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES
 from ..errors import InputError, check_range
-from ._common import Output, add_command, format_table, load_design_arg, parse_named_values
+from ._common import (
+    Output,
+    add_command,
+    format_table,
+    load_design_arg,
+    parse_named_values,
+    plot_file,
+)
 
 __all__ = ["register"]
 
@@ -349,7 +356,7 @@ def register(sub) -> None:
                         "(repeat per muscle; others 0)")
     p.add_argument("--method", default="fast", choices=["fast", "optimization", "four-bar"],
                    help="forward-kinematics method (default fast)")
-    p.add_argument("--plot", metavar="PNG", default=None,
+    p.add_argument("--plot", metavar="PNG", default=None, type=plot_file,
                    help="write the two backbones side by side (as Fig. 15-18)")
 
     p = add_command(inner, "render", _render,

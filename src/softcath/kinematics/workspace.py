@@ -97,6 +97,11 @@ def single_muscle_curve(design: EndEffectorDesign, muscle_index: int, pressures_
                              res.contractions[:, muscle_index], res.converged)
 
 
+#: Most pressures per axis :func:`workspace` samples (3 x 400^2 = 480,000 poses; the
+#: default is 58): a bound, so that a typo fails with a message instead of running out of memory.
+MAX_SAMPLES = 400
+
+
 def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fast",
               contraction: eq.ContractionFn | None = None,
               max_pressure_pa: float | None = None,
@@ -109,8 +114,10 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
     """
     check_choice("method", method, ps.POSE_METHODS)
     check_choice("combine", combine, ps.COMBINE_METHODS)
-    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 2:
-        raise InputError(f"samples must be a whole number >= 2, got {samples!r}")
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
+            or not 2 <= samples <= MAX_SAMPLES:
+        raise InputError(f"samples = {samples!r} pressures per axis is out of range; allowed "
+                         f"whole numbers [2, {MAX_SAMPLES}] (3 x samples^2 poses)")
     pmax = design.max_pressure if max_pressure_pa is None else float(max_pressure_pa)
     if not (np.isfinite(pmax) and 0 < pmax <= design.max_pressure):
         raise InputError(f"max pressure = {pmax / 1e3:.6g} kPa is out of range; allowed "

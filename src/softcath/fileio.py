@@ -1,0 +1,78 @@
+"""Files softcath writes for its users: created private, never over an input.
+
+Recordings hold a patient session's pressures and poses, and designs and exports
+are derived from them, so softcath creates them readable by their owner (0600)
+or owner and group (0640), less the umask, instead of the world-readable 0644
+that Python's ``open`` would give. An existing file keeps the mode it has.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .errors import InputError
+
+__all__ = ["PRIVATE", "GROUP_READABLE", "create_private", "write_private_text",
+           "is_sqlite_file", "refuse_same_file"]
+
+#: Owner read/write: recordings and CSV exports.
+PRIVATE = 0o600
+#: Owner read/write, group read: design files a lab shares.
+GROUP_READABLE = 0o640
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def create_private(path: str | Path, mode: int = PRIVATE) -> None:
+    """Create ``path`` empty with ``mode`` if it does not exist (an existing file is kept)."""
+    try:
+        fd = os.open(os.fspath(path), os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
+    except FileExistsError:
+        return
+    except OSError as exc:
+        raise InputError(f"cannot create {str(path)!r}: {exc.strerror}") from None
+    os.close(fd)
+
+
+def write_private_text(path: str | Path, text: str, mode: int = PRIVATE) -> None:
+    """Write ``text`` (UTF-8) to ``path``, creating it with ``mode``."""
+    try:
+        fd = os.open(os.fspath(path), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, mode)
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+    except OSError as exc:
+        raise InputError(f"cannot write {str(path)!r}: {exc.strerror}") from None
+
+
+def is_sqlite_file(path: str | Path) -> bool:
+    """True when ``path`` is a file that starts with SQLite's header."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(len(_SQLITE_MAGIC)) == _SQLITE_MAGIC
+    except OSError:
+        return False
+
+
+def refuse_same_file(out: str | Path, inputs: list[str | Path], what: str = "output") -> None:
+    """Refuse an output path that is one of ``inputs`` (or its WAL/SHM) or any SQLite file.
+
+    Writing a CSV over the recording it was read from would destroy the recording;
+    so would writing over any other SQLite file by a slip of the tab key.
+    """
+    o = Path(out)
+    for src in inputs:
+        s = Path(src)
+        same = False
+        try:
+            same = o.exists() and s.exists() and os.path.samefile(o, s)
+        except OSError:
+            same = False
+        names = {str(s.resolve()), str(s.resolve()) + "-wal", str(s.resolve()) + "-shm",
+                 str(s.resolve()) + "-journal"}
+        if same or str(o.resolve()) in names:
+            raise InputError(f"{what} {str(o)!r} is the input {str(s)!r} (or part of it); "
+                             "give another file name")
+    if is_sqlite_file(o):
+        raise InputError(f"{what} {str(o)!r} is an existing SQLite file; refusing to "
+                         "overwrite it (give another file name)")
