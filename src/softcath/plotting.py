@@ -13,6 +13,9 @@ __all__ = ["pyplot", "save_figure"]
 
 def pyplot():
     """``matplotlib.pyplot`` on the Agg back-end, imported only when a plot is asked for."""
+    from .extras import require
+
+    require("plot", what="drawing a plot")
     import matplotlib
 
     matplotlib.use("Agg")

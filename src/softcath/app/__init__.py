@@ -6,6 +6,10 @@ the safety rules) or a :class:`ReplaySession` (a recording played back).
 Needs the ``web`` extra (FastAPI, uvicorn, websockets).
 """
 
+from ..extras import require
+
+require("web", what="softcath.app (the teleoperation page)")
+
 from .replay import ReplaySession
 from .server import ServerThread, create_app
 from .session import CommandRefused, TeleopSession

@@ -82,15 +82,19 @@ Handler = Callable[[argparse.Namespace], Output]
 
 
 def add_command(sub, name: str, handler: Handler, help: str, *, design: bool = True,
-                **kwargs) -> ArgumentParser:
-    """Add subcommand ``name`` with the shared flags; return its parser for more flags."""
+                needs: tuple[str, ...] = (), **kwargs) -> ArgumentParser:
+    """Add subcommand ``name`` with the shared flags; return its parser for more flags.
+
+    ``needs`` names the extras (:data:`softcath.extras.EXTRAS`) the command cannot
+    run without; they are checked before the handler starts.
+    """
     parser = sub.add_parser(name, help=help, description=help, **kwargs)
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object on stdout instead of a table")
     if design:
         parser.add_argument("--design", metavar="FILE", default=None,
                             help="design TOML file (default: the paper's prototype)")
-    parser.set_defaults(handler=handler)
+    parser.set_defaults(handler=handler, needs_extras=needs)
     return parser
 
 
@@ -156,9 +160,31 @@ def parse_named_values(items: list[str] | None, flag: str, unit: str,
     return out
 
 
+def check_extras(args: argparse.Namespace) -> None:
+    """Refuse, before any work, a command whose extras (or ``--plot``'s) are not installed."""
+    from ..extras import require
+
+    for extra in getattr(args, "needs_extras", ()):
+        require(extra, what=f"softcath {args.command}")
+    if getattr(args, "plot", None):
+        require("plot", what="--plot")
+
+
+def missing_extra_message(exc: ModuleNotFoundError) -> str:
+    """One line naming the extra that brings the missing module."""
+    from ..extras import MissingExtraError, extra_for_module
+
+    if isinstance(exc, MissingExtraError):
+        return str(exc)
+    extra = extra_for_module(exc.name) or "all"
+    return (f"this command needs the optional package {exc.name!r}; install it with "
+            f"pip install 'softcath[{extra}]'")
+
+
 def run_handler(args: argparse.Namespace) -> int:
     """Run the chosen subcommand, print its output, map errors to exit statuses."""
     try:
+        check_extras(args)
         out = args.handler(args)
     except InputError as exc:
         sys.stderr.write(f"softcath: error: {exc}\n")
@@ -167,10 +193,7 @@ def run_handler(args: argparse.Namespace) -> int:
         sys.stderr.write(f"softcath: failed: {exc}\n")
         return 1
     except ModuleNotFoundError as exc:
-        sys.stderr.write(
-            f"softcath: error: this command needs the optional package {exc.name!r}; "
-            "install softcath with its extras: pip install 'softcath[all]'\n"
-        )
+        sys.stderr.write(f"softcath: error: {missing_extra_message(exc)}\n")
         return 2
     except KeyboardInterrupt:
         return 130

@@ -16,7 +16,8 @@ _LOOPBACK_HOSTS = ["127.0.0.1", "localhost", "::1", "[::1]"]
 
 def register(sub) -> None:
     p = add_command(sub, "teleop", _teleop,
-                    "serve the teleoperation page: a thumb-stick drives the end-effector live")
+                    "serve the teleoperation page: a thumb-stick drives the end-effector live",
+                    needs=("web",))
     p.add_argument("--backend", default="sim", metavar="NAME",
                    help="pressure back-end: sim (default), simavr or serial:PORT")
     _server_flags(p)
@@ -31,7 +32,7 @@ def register(sub) -> None:
                         "(default 1.0)")
 
     p = add_command(sub, "replay", _replay, "play a recording back on the teleoperation page",
-                    design=False)
+                    design=False, needs=("web",))
     p.add_argument("recording", metavar="FILE.db", help="a recording made with teleop --record")
     p.add_argument("--session", type=int, default=None, metavar="ID",
                    help="session to play (default: the latest)")

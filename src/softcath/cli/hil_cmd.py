@@ -68,8 +68,11 @@ def _backend_flag(p, allowed: str) -> None:
 
 def _open(args, **pressure_flags):
     """Check the pressure flags against the design's limits, then open the back-end."""
+    from ..extras import require
     from ..hardware.hil import open_hil_backend
 
+    if args.backend != "sim":  # simavr and serial talk to the firmware through pyserial
+        require("hardware", what=f"--backend {args.backend}")
     design = load_design_arg(args)
     for flag, value in pressure_flags.items():
         check_range(flag, value, "kPa", 0.0, design.max_pressure / 1e3)

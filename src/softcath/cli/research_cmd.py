@@ -216,6 +216,10 @@ def _sweep(args) -> Output:
         from ..sweep.output import check_sweep_output
 
         check_sweep_output(args.out)
+    if args.scheduler:
+        from ..extras import require
+
+        require("sweep", "dask", "distributed", what="--scheduler")
     space = build_designs(design, grid, rand, samples=args.samples, seed=args.seed)
     progress = None if args.no_progress else ProgressBar(len(space.designs), sys.stderr)
     res = run_sweep(space, pressures=args.pressures, model=args.model, workers=args.workers,

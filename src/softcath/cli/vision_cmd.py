@@ -327,7 +327,7 @@ def register(sub) -> None:
 
     p = add_command(inner, "calibrate", _calibrate,
                     "calibrate two cameras from chessboard pairs; prints/writes the camera "
-                    "file (mm)", design=False)
+                    "file (mm)", design=False, needs=("vision",))
     p.add_argument("--left", required=True, metavar="DIR", help="folder of left images")
     p.add_argument("--right", required=True, metavar="DIR",
                    help="folder of right images (paired with the left ones in name order)")
@@ -345,11 +345,12 @@ def register(sub) -> None:
 
     p = add_command(inner, "reconstruct", _reconstruct,
                     "measure the backbone and tip (mm) from a left and a right image",
-                    design=False)
+                    design=False, needs=("vision",))
     _image_flags(p)
 
     p = add_command(inner, "compare", _compare,
-                    "measure the pose and compare it with the model at the given pressures")
+                    "measure the pose and compare it with the model at the given pressures",
+                    needs=("vision",))
     _image_flags(p)
     p.add_argument("--pressure-kpa", action="append", metavar="NAME=KPA", default=[],
                    help="pressure of a muscle when the images were taken, e.g. R=689.4 "
@@ -361,7 +362,7 @@ def register(sub) -> None:
 
     p = add_command(inner, "render", _render,
                     "render a synthetic image pair of a known pose (and chessboards) for "
-                    "trying the pipeline")
+                    "trying the pipeline", needs=("vision",))
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write into")
     p.add_argument("--pressure-kpa", action="append", metavar="NAME=KPA", default=[],
                    help="pose from the model at these pressures, e.g. R=689.4")

@@ -1,8 +1,12 @@
 """Where the built firmware, the simavr harness and the host-compiled firmware logic are.
 
-``make -C firmware`` (run by the top Makefile's ``build`` target) writes them
-into ``firmware/build/``. An installed softcath that is not a checkout finds
-them through the ``SOFTCATH_FIRMWARE_DIR`` environment variable.
+In a checkout, ``make -C firmware`` (run by the top Makefile's ``build``
+target) writes them into ``firmware/build/``. An installed softcath (a wheel)
+carries the firmware and harness sources as package data (``_firmware/``) and
+builds them on first use into ``firmware-<version>/`` in the user's cache
+directory (:func:`softcath.inverse.cache.cache_dir`), which needs the AVR
+toolchain and simavr. ``SOFTCATH_FIRMWARE_DIR`` names an already built
+directory instead and skips the build.
 """
 
 from __future__ import annotations
@@ -10,13 +14,14 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 import threading
 from pathlib import Path
 
 from ..errors import BackendError
 
 __all__ = ["firmware_dir", "build_dir", "artifact", "toolchain_missing", "ensure_built",
-           "ARTIFACTS"]
+           "is_checkout", "ARTIFACTS", "DEBIAN_PACKAGES"]
 
 #: name -> file inside the build directory
 ARTIFACTS = {
@@ -27,34 +32,62 @@ ARTIFACTS = {
     "unit_tests": "test_fw",
 }
 
+#: What building the firmware and the harness needs on Debian (scripts/setup-system.sh).
+DEBIAN_PACKAGES = "gcc-avr avr-libc binutils-avr libsimavr-dev libelf-dev pkg-config"
+
+_CHECKOUT_FIRMWARE = Path(__file__).resolve().parents[3] / "firmware"
+#: The copy of ``firmware/`` and ``harness/`` a wheel ships (setup.py puts it there).
+_PACKAGED_FIRMWARE = Path(__file__).resolve().parents[1] / "_firmware" / "firmware"
+
+
+def is_checkout() -> bool:
+    """True when softcath runs from a source checkout (``firmware/Makefile`` beside ``src/``)."""
+    return (_CHECKOUT_FIRMWARE / "Makefile").exists()
+
 
 def firmware_dir() -> Path:
-    """The ``firmware/`` source folder of this checkout."""
-    return Path(__file__).resolve().parents[3] / "firmware"
+    """The ``firmware/`` source folder: the checkout's, or the copy an installed package ships."""
+    return _CHECKOUT_FIRMWARE if is_checkout() else _PACKAGED_FIRMWARE
 
 
 def build_dir() -> Path:
+    """Where the built artifacts are (or will be)."""
     env = os.environ.get("SOFTCATH_FIRMWARE_DIR")
-    return Path(env) if env else firmware_dir() / "build"
+    if env:
+        return Path(env)
+    if is_checkout():
+        return _CHECKOUT_FIRMWARE / "build"
+    from .. import __version__
+    from ..inverse.cache import cache_dir
+
+    return cache_dir() / f"firmware-{__version__}"
+
+
+def _how_to_build() -> str:
+    if os.environ.get("SOFTCATH_FIRMWARE_DIR"):
+        return "SOFTCATH_FIRMWARE_DIR names a folder without it; build there or unset it"
+    if is_checkout():
+        return (f"build it with `make -C firmware` (needs {DEBIAN_PACKAGES}: "
+                "scripts/setup-system.sh)")
+    return (f"softcath builds it there on first use from its packaged sources; that needs "
+            f"the Debian packages {DEBIAN_PACKAGES}")
 
 
 def artifact(name: str) -> Path:
     """Path of one built artifact; :class:`BackendError` saying how to build it if absent."""
     path = build_dir() / ARTIFACTS[name]
     if not path.exists():
-        raise BackendError(f"{path} is missing; build it with `make -C firmware` "
-                           "(needs gcc-avr, avr-libc, libsimavr-dev, libelf-dev: "
-                           "scripts/setup-system.sh)")
+        raise BackendError(f"{path} is missing; {_how_to_build()}")
     return path
 
 
 def toolchain_missing() -> str | None:
     """Why the AVR/simavr toolchain is unusable here, or ``None`` when it is present."""
-    for tool in ("avr-gcc", "gcc", "pkg-config"):
+    for tool in ("make", "avr-gcc", "gcc", "pkg-config"):
         if shutil.which(tool) is None:
-            return f"{tool} is not installed (scripts/setup-system.sh installs it)"
+            return f"{tool} is not installed (Debian: apt-get install {DEBIAN_PACKAGES})"
     if not Path("/usr/include/simavr/sim_avr.h").exists():
-        return "libsimavr-dev is not installed (scripts/setup-system.sh installs it)"
+        return f"libsimavr-dev is not installed (Debian: apt-get install {DEBIAN_PACKAGES})"
     return None
 
 
@@ -63,19 +96,34 @@ _BUILT = False
 
 
 def ensure_built() -> None:
-    """Run ``make -C firmware`` once per process in a checkout (a no-op when up to date).
+    """Build the firmware and the harness once per process (a no-op when up to date).
 
-    Raises :class:`BackendError` with make's output when the build fails.
+    In a checkout this is ``make -C firmware``; installed, the packaged sources
+    are built into the cache directory (:func:`build_dir`), with one line on
+    stderr the first time. Raises :class:`BackendError` naming the missing
+    tool, or with make's output when the build fails.
     """
     global _BUILT
     with _BUILD_LOCK:
         if _BUILT or os.environ.get("SOFTCATH_FIRMWARE_DIR"):
             return
         src = firmware_dir()
-        if (src / "Makefile").exists():
-            proc = subprocess.run(["make", "-s", "-C", str(src)], capture_output=True,
-                                  text=True)
-            if proc.returncode != 0:
-                raise BackendError("building the firmware failed:\n" + proc.stdout
-                                   + proc.stderr)
+        if not (src / "Makefile").exists():
+            raise BackendError(f"the firmware sources are missing ({src}); reinstall softcath")
+        out = build_dir()
+        if all((out / f).exists() for f in ARTIFACTS.values()) and not is_checkout():
+            _BUILT = True  # a packaged source tree does not change under an installed version
+            return
+        why = toolchain_missing()
+        if why is not None:
+            raise BackendError(f"the simavr back-end needs the firmware built from "
+                               f"{src}, and {why}")
+        cmd = ["make", "-s", "-C", str(src)]
+        if not is_checkout():
+            sys.stderr.write(f"softcath: building the firmware and the simavr harness into "
+                             f"{out} (first use only)\n")
+            cmd.append(f"BUILD={out}")
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise BackendError("building the firmware failed:\n" + proc.stdout + proc.stderr)
         _BUILT = True

@@ -46,6 +46,10 @@ def check_sweep_output(path: str | Path) -> str:
         raise InputError(f"--out {str(p)!r}: unknown format {p.suffix or '(none)'!r}; use "
                          ".parquet or .sqlite")
     check_writable_path(p, "--out")
+    if kind == "parquet":
+        from ..extras import require
+
+        require("sweep", "pyarrow", what="writing a .parquet sweep")
     return kind
 
 

@@ -27,6 +27,10 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
+from ..extras import require
+
+require("vision", "cv2", what="softcath.vision")
+
 from .camera import (
     Camera,
     StereoRig,
