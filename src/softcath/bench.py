@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, str] = {
     "mpam": "softcath.mpam.bench:run",
     "fk": "softcath.kinematics.bench:run",
     "ik": "softcath.inverse.bench:run",
+    "loop": "softcath.control.bench:run",
     "sweep": "softcath.sweep.bench:run",
     "hil": "softcath.hardware.bench:run",
     "vision": "softcath.vision.bench:run",

@@ -8,7 +8,10 @@
 - ``open_backend("serial:/dev/ttyACM0")``: an Arduino Mega 2560 running the
   firmware (:class:`softcath.hardware.linked.SerialBackend`).
 
-The modules: :mod:`.protocol` (the wire format, shared with
+Each back-end is its own module and registers itself by name below
+(:func:`register_backend`); :mod:`.backend` holds only the interface. The
+modules: :mod:`.backend` (interface, registry, the host-side clamp),
+:mod:`.first_order` (the ``sim`` back-end), :mod:`.protocol` (the wire format, shared with
 ``firmware/src/proto.h``), :mod:`.plant` (the pneumatics of the paper's
 section 2), :mod:`.serial_link` (pyserial driver), :mod:`.linked` and
 :mod:`.simavr` (the back-ends), :mod:`.hil` (step, watchdog and fault
@@ -16,7 +19,21 @@ experiments), :mod:`.fwlib` (the firmware's logic compiled for the host).
 The simavr and serial modules are imported only when used.
 """
 
-from .backend import BackendState, FirstOrderBackend, PressureBackend, clamp_setpoints, open_backend
+from .backend import (
+           BackendState,
+           PressureBackend,
+           backend_names,
+           clamp_setpoints,
+           open_backend,
+           register_backend,
+)
+from .first_order import FirstOrderBackend
 
 __all__ = ["BackendState", "PressureBackend", "FirstOrderBackend", "open_backend",
-           "clamp_setpoints"]
+           "register_backend", "backend_names", "clamp_setpoints"]
+
+# The built-in back-ends. simavr and serial need pyserial (the 'hardware' extra):
+# their modules are imported only when one is opened.
+register_backend("sim", "softcath.hardware.first_order:open_first_order")
+register_backend("simavr", "softcath.hardware.simavr:open_paced", usage="simavr[:SPEED]")
+register_backend("serial", "softcath.hardware.linked:open_serial", usage="serial:PORT")

@@ -1,16 +1,19 @@
-"""The pressure back-end interface and the simplest back-end, a first-order lag.
+"""The pressure back-end interface and the registry of back-ends.
 
 Every back-end (simulator, simavr co-simulation, a real board over serial)
 takes pressure set-points for muscles R, G, B and reports measured pressures.
 Set-points are checked and clamped here, on the host, before anything is sent;
 the firmware clamps again (it does not trust the host).
+
+This module holds only the interface: each back-end lives in its own module
+and registers an opener with :func:`register_backend` (the built-in ones in
+``softcath/hardware/__init__.py``); :func:`open_backend` opens one by name.
+docs/architecture.md, "Adding a pressure back-end", tells how to add one.
 """
 
 from __future__ import annotations
 
-import math
-import threading
-import time
+import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,8 +23,8 @@ import numpy as np
 from ..design import EndEffectorDesign
 from ..errors import InputError
 
-__all__ = ["BackendState", "PressureBackend", "FirstOrderBackend", "open_backend",
-           "clamp_setpoints", "BACKEND_OPENERS"]
+__all__ = ["BackendState", "PressureBackend", "Opener", "open_backend", "register_backend",
+           "backend_names", "clamp_setpoints"]
 
 
 @dataclass(frozen=True)
@@ -87,104 +90,60 @@ class PressureBackend(ABC):
         self.close()
 
 
-class FirstOrderBackend(PressureBackend):
-    """Each muscle's pressure follows its set-point with a first-order lag.
+#: ``opener(design, argument)`` -> an open back-end; the argument is what follows
+#: the colon of the spec (``serial:/dev/ttyACM0`` -> ``"/dev/ttyACM0"``, else ``""``).
+Opener = Callable[[EndEffectorDesign, str], PressureBackend]
 
-    ``p' = (p_set - p) / tau``, integrated exactly between calls using
-    ``clock`` (wall-clock by default; tests pass a fake clock). Enough for the
-    control loop and the app; ``softcath.hardware.plant`` models the real
-    pneumatics.
+
+@dataclass(frozen=True)
+class _Entry:
+    opener: Opener | str   # a callable, or "module:function" imported on first use
+    usage: str             # how to name it on the command line (``serial:PORT``)
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register_backend(name: str, opener: Opener | str, *, usage: str | None = None,
+                     replace: bool = False) -> None:
+    """Make ``open_backend(name)`` (and ``--backend NAME``) open a back-end.
+
+    ``opener`` is a callable ``(design, arg) -> PressureBackend`` or the string
+    ``"package.module:function"`` of one; a string is imported only when the
+    back-end is opened, so a back-end that needs an optional dependency costs
+    nothing until it is used. ``usage`` is how an error message names it
+    (default: ``name``). Registering a taken name is refused unless ``replace``.
     """
-
-    name = "sim"
-
-    def __init__(self, design: EndEffectorDesign, time_constant_s: float = 0.05,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        super().__init__(design)
-        if not (math.isfinite(time_constant_s) and time_constant_s > 0):
-            raise InputError(f"time_constant_s = {time_constant_s} s must be > 0")
-        self.tau = time_constant_s
-        self.clock = clock
-        self._lock = threading.Lock()
-        self._t = clock()
-        self._set = np.zeros(3)
-        self._p = np.zeros(3)
-        self._estop = False
-
-    def _advance(self) -> float:
-        now = self.clock()
-        dt = max(0.0, now - self._t)
-        self._t = now
-        target = np.zeros(3) if self._estop else self._set
-        self._p = target + (self._p - target) * math.exp(-dt / self.tau)
-        return now
-
-    def set_pressures(self, pressures_pa) -> np.ndarray:
-        sent = clamp_setpoints(self.design, pressures_pa)
-        with self._lock:
-            self._advance()
-            if not self._estop:
-                self._set = sent
-            return self._set.copy()
-
-    def read(self) -> BackendState:
-        with self._lock:
-            now = self._advance()
-            return BackendState(time_s=now, setpoints_pa=self._set.copy(),
-                                measured_pa=self._p.copy(), estop=self._estop)
-
-    def estop(self) -> None:
-        with self._lock:
-            self._advance()
-            self._estop = True
-            self._set = np.zeros(3)
-
-    def reset(self) -> None:
-        with self._lock:
-            self._advance()
-            self._estop = False
-            self._set = np.zeros(3)
+    if not name or not name.replace("_", "").replace("-", "").isalnum():
+        raise InputError(f"back-end name {name!r} must be letters, digits, '-' or '_'")
+    if name in _REGISTRY and not replace:
+        raise InputError(f"a back-end named {name!r} is already registered "
+                         "(pass replace=True to replace it)")
+    if isinstance(opener, str) and ":" not in opener:
+        raise InputError(f"opener {opener!r} must be 'package.module:function'")
+    if not isinstance(opener, str) and not callable(opener):
+        raise InputError(f"opener for {name!r} must be callable or 'module:function'")
+    _REGISTRY[name] = _Entry(opener, usage or name)
 
 
-def _open_sim(design: EndEffectorDesign, arg: str) -> PressureBackend:
-    return FirstOrderBackend(design)
+def backend_names() -> list[str]:
+    """The registered back-end names, sorted."""
+    return sorted(_REGISTRY)
 
 
-def _open_simavr(design: EndEffectorDesign, arg: str) -> PressureBackend:
-    # ``simavr`` runs in real time; ``simavr:SPEED`` scales it (2 = twice as fast).
-    from .simavr import SimavrBackend
-
-    try:
-        speed = float(arg) if arg else 1.0
-    except ValueError:
-        raise InputError(f"simavr speed {arg!r} must be a number (simavr:2 runs twice as "
-                         "fast as real time)") from None
-    if not (math.isfinite(speed) and 0.05 <= speed <= 20):
-        raise InputError(f"simavr speed {arg} is out of range; allowed [0.05, 20]")
-    return SimavrBackend(design, lockstep=False, speed=speed)
-
-
-def _open_serial(design: EndEffectorDesign, arg: str) -> PressureBackend:
-    from .linked import SerialBackend
-
-    if not arg:
-        raise InputError("the serial back-end needs a port: serial:/dev/ttyACM0")
-    return SerialBackend(design, arg)
-
-
-#: Back-end name -> opener(design, argument after the colon). Later parts add theirs.
-BACKEND_OPENERS: dict[str, Callable[[EndEffectorDesign, str], PressureBackend]] = {
-    "sim": _open_sim,
-    "simavr": _open_simavr,
-    "serial": _open_serial,
-}
+def _resolve(entry: _Entry) -> Opener:
+    if not isinstance(entry.opener, str):
+        return entry.opener
+    module, _, func = entry.opener.partition(":")
+    return getattr(importlib.import_module(module), func)
 
 
 def open_backend(spec: str, design: EndEffectorDesign) -> PressureBackend:
-    """Open a back-end from its name: ``sim``, ``simavr`` or ``serial:PORT``."""
+    """Open a back-end from its spec ``NAME`` or ``NAME:ARG`` (``sim``, ``simavr``,
+    ``serial:PORT``, or any name given to :func:`register_backend`)."""
     name, _, arg = spec.partition(":")
-    opener = BACKEND_OPENERS.get(name)
-    if opener is None:
+    entry = _REGISTRY.get(name)
+    if entry is None:
         raise InputError(f"unknown back-end {spec!r}; choose one of "
-                         f"{', '.join(sorted(BACKEND_OPENERS))} (serial as serial:PORT)")
-    return opener(design, arg)
+                         f"{', '.join(_REGISTRY[n].usage for n in backend_names())}")
+    return _resolve(entry)(design, arg)

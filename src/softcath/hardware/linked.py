@@ -15,12 +15,12 @@ from collections.abc import Callable
 import numpy as np
 
 from ..design import EndEffectorDesign
-from ..errors import BackendError
+from ..errors import BackendError, InputError
 from . import protocol as P
 from .backend import BackendState, PressureBackend, clamp_setpoints
 from .serial_link import DEFAULT_BAUD, SerialLink
 
-__all__ = ["LinkedBackend", "SerialBackend", "FAULT_FLAGS"]
+__all__ = ["LinkedBackend", "SerialBackend", "FAULT_FLAGS", "open_serial"]
 
 #: Telemetry status flags that mean "something is wrong" (BackendState.faults).
 FAULT_FLAGS = ("estop", "watchdog", "overpressure", "sensor", "overrun", "wdt_reset")
@@ -147,3 +147,10 @@ class SerialBackend(LinkedBackend):
             link.close()
             raise
         self._opened_at = time.monotonic()
+
+
+def open_serial(design: EndEffectorDesign, arg: str) -> SerialBackend:
+    """The ``serial:PORT`` back-end of :func:`~softcath.hardware.backend.open_backend`."""
+    if not arg:
+        raise InputError("the serial back-end needs a port: serial:/dev/ttyACM0")
+    return SerialBackend(design, arg)

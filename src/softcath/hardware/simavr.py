@@ -22,6 +22,7 @@ Two ways to run:
 
 from __future__ import annotations
 
+import math
 import socket
 import struct
 import subprocess
@@ -32,13 +33,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..design import EndEffectorDesign
-from ..errors import BackendError
+from ..errors import BackendError, InputError
 from .firmware import artifact, ensure_built
 from .linked import LinkedBackend
 from .plant import PneumaticPlant
 from .serial_link import SerialLink
 
-__all__ = ["SimavrBackend", "HarnessProcess", "HarnessState", "Trace"]
+__all__ = ["SimavrBackend", "HarnessProcess", "HarnessState", "Trace", "open_paced"]
 
 _HELLO = struct.Struct("<III64s")
 _STATE = struct.Struct("<IIQ6HIIIBBH")
@@ -308,3 +309,18 @@ class SimavrBackend(LinkedBackend):
             self.link.close()
         finally:
             self.harness.close()
+
+
+def open_paced(design: EndEffectorDesign, arg: str) -> SimavrBackend:
+    """The ``simavr`` back-end of :func:`~softcath.hardware.backend.open_backend`: paced.
+
+    ``simavr`` runs in real time; ``simavr:SPEED`` scales it (2 = twice as fast).
+    """
+    try:
+        speed = float(arg) if arg else 1.0
+    except ValueError:
+        raise InputError(f"simavr speed {arg!r} must be a number (simavr:2 runs twice as "
+                         "fast as real time)") from None
+    if not (math.isfinite(speed) and 0.05 <= speed <= 20):
+        raise InputError(f"simavr speed {arg} is out of range; allowed [0.05, 20]")
+    return SimavrBackend(design, lockstep=False, speed=speed)
