@@ -129,9 +129,9 @@ def test_clamped_segments_reach_the_lower_minimum():
 
 def test_scalar_math_path_equals_numpy_batch():
     la = np.linspace(0.6, 1.05, 23) * L0
-    back, musc, _ = seg._profile_numpy(N, L0, A, la)
+    back, musc, _ = seg.profile_numpy(N, L0, A, la)
     for k, v in enumerate(la):
-        b, m, _ = seg._profile_math(N, L0, A, float(v))
+        b, m, _ = seg.profile_math(N, L0, A, float(v))
         assert_allclose(np.reshape(b, (-1, 2)), back[k], atol=1e-16)
         assert_allclose(np.reshape(m, (-1, 2)), musc[k], atol=1e-16)
 

@@ -25,6 +25,7 @@ from softcath.errors import InputError
 from softcath.kinematics import (
     COMBINE_METHODS,
     beam_gain,
+    combine_moment,
     deflection_limit,
     equilibrium,
     planar_profile,
@@ -32,7 +33,6 @@ from softcath.kinematics import (
     solve_pose,
     workspace,
 )
-from softcath.kinematics import pose as ps
 from test_kinematics import table1_contraction
 
 D = PAPER_PROTOTYPE
@@ -250,10 +250,10 @@ def test_scalar_inversion_matches_the_vectorised_one():
     rng = np.random.default_rng(3)
     u_c = deflection_limit(D)[0]
     forces = rng.uniform(1e-4, beam_gain(D) * deflection_limit(D)[1], 50)
-    vec = ps._invert_force(D, "fast", forces, np.full(50, u_c))
-    one = [ps._invert_force_scalar(D, "fast", float(f), u_c) for f in forces]
+    vec = combine_moment.invert_force(D, "fast", forces, np.full(50, u_c))
+    one = [combine_moment.invert_force_scalar(D, "fast", float(f), u_c) for f in forces]
     assert_allclose(one, vec, atol=1e-13)
-    fn = equilibrium._deflection_fn(D, "fast")
+    fn = equilibrium.deflection_fn(D, "fast")
     assert_allclose(beam_gain(D) * fn(vec), forces, rtol=1e-11)
 
 

@@ -9,8 +9,11 @@ The public interface (other parts build on these names):
 * :func:`single_muscle_curve` — one muscle's tip against pressure (Fig. 20).
 
 The parts: :mod:`.segments` (eq. (8)-(13), the segment solver),
-:mod:`.equilibrium` (the muscle-beam iteration, Table 1), :mod:`.pose`
-(two and three muscles, eq. (14)-(17), 3-D placement) and :mod:`.workspace`.
+:mod:`.equilibrium` (the muscle-beam iteration, Table 1), :mod:`.pose` (the
+paper scheme's entry point) with :mod:`.result`, :mod:`.placement`,
+:mod:`.combine_moment`, :mod:`.combine_paper`, :mod:`.batch` and
+:mod:`.scalar` (two and three muscles, eq. (14)-(17), 3-D placement), and
+:mod:`.workspace`.
 docs/kinematics.md explains the model and its choices.
 """
 

@@ -53,6 +53,8 @@ __all__ = [
     "solve_equilibrium_batch",
     "DeflectionTable",
     "deflection_table",
+    "deflection_fn",
+    "scalar_deflection_fn",
     "DEFAULT_TOLERANCE",
     "DEFAULT_MAX_ITERATIONS",
 ]
@@ -185,7 +187,7 @@ class DeflectionTable:
         # Only where no segment is clamped is delta_e smooth (analytic): keep the
         # table to the unclamped interval around u = 1 within [u_lo, u_hi].
         grid = np.linspace(u_lo, u_hi, 4097)
-        _, clamped = seg._profile_numpy(n, l0, a, grid * l0, nodes=False)
+        _, clamped = seg.profile_numpy(n, l0, a, grid * l0, nodes=False)
         ok = clamped == 0
         one = int(np.argmin(np.abs(grid - 1.0)))
         lo_i = one
@@ -220,7 +222,7 @@ class DeflectionTable:
     def exact(self, u) -> np.ndarray:
         """``delta_e`` by the closed form (no table), for an array of ``u``."""
         u = np.asarray(u, dtype=float).reshape(-1)
-        tips, clamped = seg._profile_numpy(self.n, self.l0, self.a, u * self.l0, nodes=False)
+        tips, clamped = seg.profile_numpy(self.n, self.l0, self.a, u * self.l0, nodes=False)
         return np.hypot(tips[:, 0], tips[:, 1] - self.l0)
 
     def contains(self, u) -> np.ndarray:
@@ -269,52 +271,45 @@ def deflection_table(n: int, l0: float, a: float) -> DeflectionTable:
 
 
 #: A table costs about as much to build as this many closed-form evaluations of
-#: delta_e (~15 ms against ~7 us): geometries used less than that (a sweep over
-#: designs, a one-off pose) use the closed form and never build one.
+#: delta_e (~15 ms against ~7 us). Whether a caller uses it is its explicit
+#: choice (``table=`` of :func:`solve_equilibrium` and ``solve_pose``): a sweep
+#: over many one-off designs passes ``table=False`` and never builds one.
 TABLE_BREAK_EVEN = 2000
-_USES: dict[tuple, int] = {}
 
 
-def _table_if_worth(n: int, l0: float, a: float, evaluations: int) -> DeflectionTable | None:
-    """The geometry's table once it has been (or is about to be) used enough, else None."""
-    key = (n, l0, a)
-    used = _USES.get(key, 0) + evaluations
-    if used < TABLE_BREAK_EVEN:
-        if len(_USES) > 4096:
-            _USES.clear()
-        _USES[key] = used
-        return None
-    return deflection_table(n, l0, a)
+def table_for(n: int, l0: float, a: float, table: bool) -> DeflectionTable | None:
+    """The geometry's (cached) table when ``table`` is asked for, else None (closed form)."""
+    return deflection_table(n, l0, a) if table else None
 
 
 def _exact_scalar(n: int, l0: float, a: float, u: float) -> float:
-    back, _, _ = seg._profile_math(n, l0, a, u * l0)
+    back, _, _ = seg.profile_math(n, l0, a, u * l0)
     return math.hypot(back[-2], back[-1] - l0)
 
 
 # --------------------------------------------------------------------------- geometry callables
 
-def _deflection_fn(design: EndEffectorDesign, method: str, evaluations: int = 1 << 30):
+def deflection_fn(design: EndEffectorDesign, method: str, table: bool = True):
     """``u -> delta_e`` for an array of ``u = l_a / l0`` with the chosen segment method.
 
-    ``evaluations`` is roughly how many values the caller will ask for; the
-    fast method builds the geometry's table only when that pays off.
+    With ``table`` the fast method reads the geometry's cached table
+    (:func:`deflection_table`, built on first use), else the closed form.
     """
     n, l0, a = design.segments, design.backbone_length, design.muscle_offset
     if method == "fast":
-        table = _table_if_worth(n, l0, a, evaluations)
+        tab = table_for(n, l0, a, table)
 
         def fast(u):
             u = np.asarray(u, dtype=float)
-            if table is None:
-                tips, _ = seg._profile_numpy(n, l0, a, u.reshape(-1) * l0, nodes=False)
+            if tab is None:
+                tips, _ = seg.profile_numpy(n, l0, a, u.reshape(-1) * l0, nodes=False)
                 return np.hypot(tips[:, 0], tips[:, 1] - l0).reshape(u.shape)
             out = np.empty(u.shape)
-            inside = table.contains(u)
+            inside = tab.contains(u)
             if inside.any():
-                out[inside] = table(u[inside])
+                out[inside] = tab(u[inside])
             if (~inside).any():
-                out[~inside] = table.exact(u[~inside])
+                out[~inside] = tab.exact(u[~inside])
             return out
         return fast
 
@@ -326,26 +321,26 @@ def _deflection_fn(design: EndEffectorDesign, method: str, evaluations: int = 1 
     return other
 
 
-def _scalar_deflection_fn(design: EndEffectorDesign, method: str, evaluations: int):
-    """``u -> delta_e`` for one float (the scalar hot paths), like :func:`_deflection_fn`.
+def scalar_deflection_fn(design: EndEffectorDesign, method: str, table: bool = True):
+    """``u -> delta_e`` for one float (the scalar hot paths), like :func:`deflection_fn`.
 
-    The fast method reads the geometry's table in plain Python once it pays
-    off (``evaluations`` counts toward that) and the closed form elsewhere.
+    With ``table`` the fast method reads the geometry's table in plain Python
+    inside its range and the closed form elsewhere.
     """
     n, l0, a = design.segments, design.backbone_length, design.muscle_offset
     if method == "fast":
-        table = _table_if_worth(n, l0, a, evaluations)
+        tab = table_for(n, l0, a, table)
 
-        if table is None:
+        if tab is None:
             def deflect(u: float) -> float:
                 return _exact_scalar(n, l0, a, u)
         else:
             def deflect(u: float) -> float:
-                if table.u_lo <= u <= table.u_hi and table.u_lo < table.u_hi:
-                    return table.scalar(u)
+                if tab.u_lo <= u <= tab.u_hi and tab.u_lo < tab.u_hi:
+                    return tab.scalar(u)
                 return _exact_scalar(n, l0, a, u)
         return deflect
-    fn = _deflection_fn(design, method)
+    fn = deflection_fn(design, method)
 
     def other(u: float) -> float:
         return float(fn(u))
@@ -388,7 +383,7 @@ def solve_equilibrium(design: EndEffectorDesign, pressure_pa: float,
                       contraction: ContractionFn | None = None, *, method: str = "fast",
                       tolerance: float = DEFAULT_TOLERANCE,
                       max_iterations: int = DEFAULT_MAX_ITERATIONS,
-                      accelerate: bool = True) -> MuscleEquilibrium:
+                      accelerate: bool = True, table: bool = True) -> MuscleEquilibrium:
     """Equilibrium of one muscle at ``pressure_pa`` (section 4 steps 1-5, Table 1).
 
     ``contraction`` is the MPAM model (see :data:`ContractionFn`); ``method``
@@ -398,7 +393,9 @@ def solve_equilibrium(design: EndEffectorDesign, pressure_pa: float,
     bracketed secant steps (:func:`_next_force`), without it the paper's plain
     fixed point. It has converged when ``|F* - F|`` is below the load that
     changes ``delta_e`` by ``tolerance`` (m). Every step is returned in
-    :attr:`MuscleEquilibrium.iterations`.
+    :attr:`MuscleEquilibrium.iterations`. ``table``: read ``delta_e`` from the
+    geometry's cached table (:func:`deflection_table`, built once, ~15 ms)
+    instead of the closed form; ``False`` for a one-off design.
     """
     seg.check_choice("segment method", method, seg.SEGMENT_METHODS)
     pressure_pa = float(pressure_pa)
@@ -408,7 +405,7 @@ def solve_equilibrium(design: EndEffectorDesign, pressure_pa: float,
     c = beam_gain(design)
     l0 = design.backbone_length
     lm = design.muscle.length
-    deflect = _scalar_deflection_fn(design, method, 6)
+    deflect = scalar_deflection_fn(design, method, table)
 
     rows: list[EquilibriumStep] = []
     force = 0.0
@@ -463,7 +460,7 @@ def solve_equilibrium_batch(design: EndEffectorDesign, pressures_pa,
                             contraction: ContractionFn | None = None, *, method: str = "fast",
                             tolerance: float = DEFAULT_TOLERANCE,
                             max_iterations: int = DEFAULT_MAX_ITERATIONS,
-                            accelerate: bool = True) -> BatchEquilibrium:
+                            accelerate: bool = True, table: bool = True) -> BatchEquilibrium:
     """:func:`solve_equilibrium` for a 1-D array of pressures, vectorised.
 
     Every element takes the same steps as the scalar solver, so a batch equals
@@ -476,7 +473,7 @@ def solve_equilibrium_batch(design: EndEffectorDesign, pressures_pa,
     c = beam_gain(design)
     l0 = design.backbone_length
     lm = design.muscle.length
-    deflect = _deflection_fn(design, method, 6 * p.shape[0])
+    deflect = deflection_fn(design, method, table)
     m = p.shape[0]
     force = np.zeros(m)
     f_prev = np.full(m, np.nan)

@@ -25,8 +25,8 @@ ahead and the backbone node follows from the law of cosines, on the branch
 nearest its natural position ``X_b^i + dl0 v_i``. Otherwise the triangle is
 degenerate (``d`` clamped to the nearest bound) and the muscle node is the
 point of the circle ``|x_a - X_a| = dla`` closest to the target. Scalars run in
-plain :mod:`math` (:func:`_profile_math`), batches in numpy
-(:func:`_profile_numpy`); the two are tested against each other.
+plain :mod:`math` (:func:`profile_math`), batches in numpy
+(:func:`profile_numpy`); the two are tested against each other.
 
 ``"optimization"`` — eq. (10) as the paper solved it, segment by segment with
 scipy's SLSQP (:func:`_profile_slsqp`): the reference the closed form must
@@ -136,7 +136,7 @@ def _clamped_segment_math(bx, bz, mx, mz, vx, vz, dl0, dla, a, rstar):
     return bx + sign * dl0 * ux, bz + sign * dl0 * uz, ax, az
 
 
-def _profile_math(n: int, l0: float, a: float, la: float):
+def profile_math(n: int, l0: float, a: float, la: float):
     """Closed-form eq. (10) for one profile, in plain floats (the scalar hot path).
 
     Returns two flat lists ``[r_0, z_0, r_1, z_1, ...]`` (backbone, muscle;
@@ -190,11 +190,11 @@ def _profile_math(n: int, l0: float, a: float, la: float):
 
 # --------------------------------------------------------------------------- fast, batch
 
-def _profile_numpy(n: int, l0: float, a: float, la: np.ndarray, *, nodes: bool = True,
+def profile_numpy(n: int, l0: float, a: float, la: np.ndarray, *, nodes: bool = True,
                    last: int | None = None):
     """Closed-form eq. (10) for a batch of muscle lengths ``la`` (shape ``(N,)``).
 
-    The same arithmetic as :func:`_profile_math`, one numpy operation per step
+    The same arithmetic as :func:`profile_math`, one numpy operation per step
     over the whole batch. With ``nodes=False`` only the tips are kept (for the
     equilibrium tables); with ``last=k`` only the last ``k`` nodes (for large
     batches that need the tip and its tangent).
@@ -350,7 +350,7 @@ def fourbar_angles(n: int, l0: float, a: float, la) -> tuple[np.ndarray, np.ndar
     return alpha, beta
 
 
-def _profile_fourbar(n: int, l0: float, a: float, la: np.ndarray):
+def profile_fourbar(n: int, l0: float, a: float, la: np.ndarray):
     """Eq. (12)-(13): node k at ``dl0 * sum_{j<=k} (sin j alpha, cos j alpha)``.
 
     Eq. (13) as printed sums to ``n - 1``; we sum to ``n`` so that the backbone
@@ -424,14 +424,14 @@ def planar_profile(n: int, l0: float, a: float, la, method: str = "fast") -> Pla
     shape = la.shape
     flat = la.reshape(-1)
     if method == "fast":
-        back, musc, clamped = _profile_numpy(n, l0, a, flat)
+        back, musc, clamped = profile_numpy(n, l0, a, flat)
     elif method == "optimization":
         outs = [_profile_slsqp(n, l0, a, float(v)) for v in flat]
         back = np.array([o[0] for o in outs]).reshape(-1, n + 1, 2)
         musc = np.array([o[1] for o in outs]).reshape(-1, n + 1, 2)
-        _, _, clamped = _profile_numpy(n, l0, a, flat)
+        _, _, clamped = profile_numpy(n, l0, a, flat)
     else:
-        back, musc = _profile_fourbar(n, l0, a, flat)
+        back, musc = profile_fourbar(n, l0, a, flat)
         clamped = np.zeros(flat.shape[0], dtype=np.int64)
     res = _residual(back, musc, l0, a, flat, n) if method != "four-bar" else np.full(
         flat.shape[0], np.nan)

@@ -23,6 +23,9 @@ from ..design import EndEffectorDesign
 from ..errors import InputError, check_choice
 from . import equilibrium as eq
 from . import pose as ps
+from .batch import assemble, solve_rows
+from .inputs import PaperSettings, check_pressures
+from .placement import unit_dirs
 
 __all__ = ["SingleMuscleCurve", "WorkspaceResult", "single_muscle_curve", "workspace"]
 
@@ -70,9 +73,11 @@ class WorkspaceResult:
 
 def _grid_equilibria(design, pressures, method, contraction):
     p = np.asarray(pressures, dtype=float)
-    forces, contr, u, conv, back2, musc2 = ps._solve_rows(
-        design, np.stack([p, np.zeros_like(p), np.zeros_like(p)], axis=-1), method,
-        contraction, eq.DEFAULT_TOLERANCE, eq.DEFAULT_MAX_ITERATIONS)
+    opts = PaperSettings(method=method, contraction=contraction,
+                         tolerance=eq.DEFAULT_TOLERANCE,
+                         max_iterations=eq.DEFAULT_MAX_ITERATIONS)
+    forces, contr, u, conv, back2, musc2 = solve_rows(
+        design, np.stack([p, np.zeros_like(p), np.zeros_like(p)], axis=-1), opts)
     return forces[:, 0], contr[:, 0], u[:, 0], conv, back2[0], musc2[0]
 
 
@@ -88,7 +93,7 @@ def single_muscle_curve(design: EndEffectorDesign, muscle_index: int, pressures_
         raise InputError(f"pressures need shape (N,), got {p.shape}")
     triple = np.zeros((p.size, 3))
     triple[:, muscle_index] = p
-    ps._check_pressures(design, triple)
+    check_pressures(design, triple)
     if contraction is None:
         contraction = eq.default_contraction(design, method)
     res = ps.solve_pose(design, triple, method, contraction=contraction, polylines=False)
@@ -129,7 +134,7 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
     s = grid.size
     ii, jj = np.meshgrid(np.arange(s), np.arange(s), indexing="ij")
     ii, jj = ii.ravel(), jj.ravel()
-    dirs = ps._unit_dirs(design)
+    dirs = unit_dirs(design)
     pressures, tips, corners = [], [], []
     limited = 0
     for a, b in ((0, 1), (1, 2), (2, 0)):
@@ -143,7 +148,7 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
         back2[a], back2[b] = b2[ii, -3:], b2[jj, -3:]
         musc2 = [None, None, None]
         musc2[a], musc2[b] = m2[ii, -3:], m2[jj, -3:]
-        back, _, _, _, lim = ps._assemble(design, method, forces, uu, back2, musc2, last=3,
+        back, _, _, _, lim = assemble(design, method, forces, uu, back2, musc2, last=3,
                                           combine=combine)
         limited += int(lim.sum())
         ptrip = np.zeros((rows, 3))
