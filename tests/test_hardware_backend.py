@@ -10,8 +10,15 @@ import pytest
 
 from softcath import PAPER_PROTOTYPE
 from softcath.errors import InputError
-from softcath.hardware import (BackendState, FirstOrderBackend, PressureBackend, backend_names,
-                               clamp_setpoints, open_backend, register_backend)
+from softcath.hardware import (
+    BackendState,
+    FirstOrderBackend,
+    PressureBackend,
+    backend_names,
+    clamp_setpoints,
+    open_backend,
+    register_backend,
+)
 from softcath.hardware import backend as backend_module
 
 

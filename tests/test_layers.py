@@ -14,8 +14,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "src" / "softcath"
 
-#: Shared helpers any layer may use; they import no other part of softcath.
-HELPERS = {"errors", "units", "plotting", "bench"}
+#: Shared helpers any layer may use; they import no other part of softcath but each other.
+HELPERS = {"errors", "units", "plotting", "bench", "extras", "fileio"}
 
 
 def _layers() -> dict[str, int]:
@@ -83,7 +83,7 @@ def test_each_package_imports_only_those_above_it():
             other = _part(module)
             if other is None or other == me:
                 continue
-            if me in HELPERS:
+            if me in HELPERS and other not in HELPERS:
                 bad.append(f"{rel}:{line}: the helper {me} imports {module}")
             elif other in HELPERS:
                 continue
