@@ -66,6 +66,17 @@ def test_constants_match_the_firmware_header():
     assert checked >= 20
 
 
+def test_payload_offsets_are_the_firmware_headers():
+    # proto.h's TEL_* and INFO_* offsets are the one layout; fw_core.c writes through them
+    header = (firmware_dir() / "src" / "proto.h").read_text()
+    for prefix, fields, length in (("TEL", P.TELEMETRY_FIELDS, P.LEN_TELEMETRY),
+                                   ("INFO", P.INFO_FIELDS, P.LEN_INFO)):
+        offsets = {name: int(v) for name, v in
+                   re.findall(rf"#define\s+{prefix}_(\w+)\s+(\d+)", header)}
+        assert offsets == P.field_offsets(fields), prefix
+        assert sum(struct.calcsize("<" + code) for _, code in fields) == length
+
+
 def test_telemetry_vector_decodes_to_its_fields():
     (msg_type, seq, payload, wire), = [v for v in _vectors("frame") if v[0] == b"\x81"]
     t = P.decode_message(P.FrameParser().feed(wire)[0])
@@ -74,6 +85,7 @@ def test_telemetry_vector_decodes_to_its_fields():
     np.testing.assert_allclose(t.measured_pa, [689.0e3, -0.5e3, 0.0])
     assert t.flags == ("host_seen", "venting")
     assert t.stick == (512, 511)
+    assert t.tx_dropped == 7
 
 
 def test_setpoint_encoding_refuses_what_the_wire_cannot_carry():

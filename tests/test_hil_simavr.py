@@ -49,6 +49,49 @@ def test_cpu_use_with_a_host_streaming_setpoints_at_200_hz(sim):
     assert "overrun" not in sim.read().faults
 
 
+def _burst(kind: str) -> bytes:
+    if kind == "hello":
+        frames = [P.build_frame(P.MSG_HELLO, i) for i in range(100)]
+    elif kind == "setpoint":
+        sp = P.encode_setpoints([689.4e3, 413e3, 551.6e3])
+        frames = [P.build_frame(P.MSG_SETPOINT, i, sp) for i in range(100)]
+    else:
+        frames = [P.build_frame(0x55, i) for i in range(100)]  # unknown type
+    return b"".join(frames)
+
+
+@pytest.mark.parametrize("kind", ["hello", "setpoint", "unknown"])
+def test_a_burst_of_frames_that_need_replies_never_overruns_the_tick(sim, kind):
+    # 100 valid frames back to back, each asking for an answer (INFO or ACK)
+    sim.set_pressures([689.4e3, 413e3, 551.6e3])  # paper, Figs. 15-18
+    sim.advance(0.3)
+    sim.request(P.MSG_RESET)  # clears the largest tick load seen so far
+    sim.set_pressures([689.4e3, 413e3, 551.6e3])
+    sim.advance(0.02)
+    sim.auto_heartbeat = False  # nothing else from the host while we count
+    before, stats0 = sim.link.latest, sim.link.stats()
+    sim.link.send_raw(_burst(kind))
+    sim.advance(0.2)
+    t, stats = sim.link.latest, sim.link.stats()
+    assert "overrun" not in t.flags and t.tick_load_max_pct < 100
+    # every frame that arrived whole was handled, and answered or counted as dropped
+    arrived = t.rx_ok - before.rx_ok
+    replies = (stats.rx_frames - stats0.rx_frames) - (stats.telemetry_frames -
+                                                      stats0.telemetry_frames)
+    assert replies + (t.tx_dropped - before.tx_dropped) == arrived
+    assert replies >= 8  # FW_REPLY_QUEUE answers at least
+    # what the ring could not take in is counted as damaged frames, never lost silently
+    damaged = (t.rx_crc_errors + t.rx_frame_errors) - (before.rx_crc_errors +
+                                                       before.rx_frame_errors)
+    assert arrived <= 100 and (arrived == 100 or damaged >= 1)
+    # and the device still regulates and answers
+    sim.auto_heartbeat = True
+    sim.set_pressures([689.4e3, 413e3, 551.6e3])
+    sim.advance(0.1)
+    assert sim.plant.muscle_pa[0] == pytest.approx(689.4e3, rel=0.02)
+    assert sim.request(P.MSG_CONFIG, P.encode_config(10)).result == P.ACK_OK
+
+
 def test_step_to_689_kpa_meets_the_targets(sim):
     r = hil.run_step(sim, "R", 689.4e3)
     assert r.trace_source == "plant" and len(r.time_s) == 1000

@@ -1,6 +1,8 @@
 /* The firmware's logic: PID, valve split, safety supervisor, message handling. */
 #include "fw_core.h"
 
+const uint16_t fw_state_size = sizeof(fw_t);
+
 static int32_t clamp32(int32_t v, int32_t lo, int32_t hi)
 {
     return v < lo ? lo : (v > hi ? hi : v);
@@ -121,14 +123,32 @@ void fw_init(fw_t *fw, uint8_t wdt_reset)
     vent(fw); /* until a host speaks, every muscle is open to the atmosphere */
 }
 
-static size_t reply(fw_t *fw, uint8_t type, const uint8_t *payload, uint8_t len,
-                    uint8_t *out, size_t cap)
+/* Queue a reply; when the queue is full it is dropped and counted. */
+static void reply(fw_t *fw, uint8_t type, const uint8_t *payload, uint8_t len)
 {
-    return proto_build(type, fw->tx_seq++, payload, len, out, cap);
+    if (fw->reply_count >= FW_REPLY_QUEUE) {
+        fw->tx_dropped++;
+        return;
+    }
+    fw_reply_t *r = &fw->replies[(uint8_t)(fw->reply_head + fw->reply_count) % FW_REPLY_QUEUE];
+    fw->reply_count++;
+    r->type = type;
+    r->len = len;
+    for (uint8_t i = 0; i < len; i++)
+        r->payload[i] = payload[i];
 }
 
-static size_t ack(fw_t *fw, uint8_t host_seq, uint8_t type, uint8_t result,
-                  uint8_t *out, size_t cap)
+size_t fw_next_reply(fw_t *fw, uint8_t *out, size_t cap)
+{
+    if (!fw->reply_count)
+        return 0;
+    const fw_reply_t *r = &fw->replies[fw->reply_head];
+    fw->reply_head = (uint8_t)((fw->reply_head + 1) % FW_REPLY_QUEUE);
+    fw->reply_count--;
+    return proto_build(r->type, fw->tx_seq++, r->payload, r->len, out, cap);
+}
+
+static void ack(fw_t *fw, uint8_t host_seq, uint8_t type, uint8_t result)
 {
     uint8_t pl[LEN_ACK_SETPOINT];
     pl[0] = host_seq;
@@ -137,9 +157,10 @@ static size_t ack(fw_t *fw, uint8_t host_seq, uint8_t type, uint8_t result,
     if (type == MSG_SETPOINT) {
         for (uint8_t i = 0; i < 3; i++)
             put_u16(pl + 3 + 2 * i, fw->sp[i]);
-        return reply(fw, MSG_ACK, pl, LEN_ACK_SETPOINT, out, cap);
+        reply(fw, MSG_ACK, pl, LEN_ACK_SETPOINT);
+        return;
     }
-    return reply(fw, MSG_ACK, pl, LEN_ACK, out, cap);
+    reply(fw, MSG_ACK, pl, LEN_ACK);
 }
 
 static void host_alive(fw_t *fw, uint8_t seq)
@@ -156,7 +177,7 @@ static void host_alive(fw_t *fw, uint8_t seq)
 /* Out of line for the same reason as rx_finish (proto.c): fw_rx_byte runs
  * for every received byte and must not pay fw_handle's register saves. */
 __attribute__((noinline))
-size_t fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len, uint8_t *out, size_t cap)
+void fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len)
 {
     uint8_t type = frame[0], seq = frame[1];
     const uint8_t *pl = frame + PROTO_HEADER;
@@ -170,8 +191,11 @@ size_t fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len, uint8_t *out, size
         /* the streamed form saves an ACK per frame (at a 200 Hz host loop,
          * building and sending them cost ~3 % of the CPU) */
         uint8_t quiet = type == MSG_SETPOINT_STREAM;
-        if (fw->status & FW_LATCHED)
-            return quiet ? 0 : ack(fw, seq, type, ACK_REFUSED, out, cap);
+        if (fw->status & FW_LATCHED) {
+            if (!quiet)
+                ack(fw, seq, type, ACK_REFUSED);
+            return;
+        }
         uint8_t clamped = 0;
         for (uint8_t i = 0; i < 3; i++) {
             uint16_t v = get_u16(pl + 2 * i);
@@ -185,9 +209,9 @@ size_t fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len, uint8_t *out, size
             fw->status |= ST_CLAMPED;
         else
             fw->status &= (uint16_t)~ST_CLAMPED;
-        if (quiet)
-            return 0;
-        return ack(fw, seq, type, clamped ? ACK_CLAMPED : ACK_OK, out, cap);
+        if (!quiet)
+            ack(fw, seq, type, clamped ? ACK_CLAMPED : ACK_OK);
+        return;
     }
     case MSG_GAINS: {
         if (n != LEN_GAINS)
@@ -200,7 +224,8 @@ size_t fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len, uint8_t *out, size
         if ((m > 2 && m != 0xFF) || kp < 0 || kp > FW_KP_MAX || ki < 0 || ki > FW_KI_MAX ||
             kd < 0 || kd > FW_KD_MAX || db > 1000) {
             fw->rx_msg_errors++;
-            return ack(fw, seq, type, ACK_BAD_PAYLOAD, out, cap);
+            ack(fw, seq, type, ACK_BAD_PAYLOAD);
+            return;
         }
         for (uint8_t i = 0; i < 3; i++) {
             if (m == 0xFF || m == i) {
@@ -211,20 +236,22 @@ size_t fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len, uint8_t *out, size
                 pid_reset(&fw->pid[i]);
             }
         }
-        return ack(fw, seq, type, ACK_OK, out, cap);
+        ack(fw, seq, type, ACK_OK);
+        return;
     }
     case MSG_HEARTBEAT:
         if (n != 0)
             break;
         host_alive(fw, seq);
-        return 0;
+        return;
     case MSG_ESTOP:
         if (n != 0)
             break;
         host_alive(fw, seq);
         fw->status |= ST_ESTOP;
         vent(fw);
-        return ack(fw, seq, type, ACK_OK, out, cap);
+        ack(fw, seq, type, ACK_OK);
+        return;
     case MSG_RESET:
         if (n != 0)
             break;
@@ -238,43 +265,48 @@ size_t fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len, uint8_t *out, size
             fw->sensor_count[i] = fw->over_count[i] = 0;
             pid_reset(&fw->pid[i]);
         }
-        return ack(fw, seq, type, ACK_OK, out, cap);
+        ack(fw, seq, type, ACK_OK);
+        return;
     case MSG_CONFIG:
         if (n != LEN_CONFIG)
             break;
         host_alive(fw, seq);
         fw->telemetry_period_ms = pl[0];
         fw->telemetry_countdown = pl[0];
-        return ack(fw, seq, type, ACK_OK, out, cap);
+        ack(fw, seq, type, ACK_OK);
+        return;
     case MSG_HELLO: {
         if (n != 0)
             break;
         host_alive(fw, seq);
         uint8_t info[LEN_INFO];
-        info[0] = PROTO_VERSION;
-        put_u16(info + 1, FW_VERSION);
-        put_u16(info + 3, FW_MAX_SETPOINT_DKPA);
-        put_u16(info + 5, FW_OVERPRESSURE_DKPA);
-        put_u16(info + 7, FW_HEARTBEAT_TIMEOUT_MS);
-        put_u16(info + 9, FW_TICK_HZ);
-        info[11] = fw->telemetry_period_ms;
-        put_u16(info + 12, (uint16_t)(FW_BAUD / 100));
-        return reply(fw, MSG_INFO, info, LEN_INFO, out, cap);
+        info[INFO_PROTO_VERSION] = PROTO_VERSION;
+        put_u16(info + INFO_FW_VERSION, FW_VERSION);
+        put_u16(info + INFO_MAX_SETPOINT, FW_MAX_SETPOINT_DKPA);
+        put_u16(info + INFO_OVERPRESSURE, FW_OVERPRESSURE_DKPA);
+        put_u16(info + INFO_HEARTBEAT_MS, FW_HEARTBEAT_TIMEOUT_MS);
+        put_u16(info + INFO_TICK_HZ, FW_TICK_HZ);
+        info[INFO_TELEMETRY_MS] = fw->telemetry_period_ms;
+        put_u16(info + INFO_BAUD_DIV100, (uint16_t)(FW_BAUD / 100));
+        reply(fw, MSG_INFO, info, LEN_INFO);
+        return;
     }
     default:
         fw->rx_msg_errors++;
-        return ack(fw, seq, type, ACK_UNKNOWN, out, cap);
+        ack(fw, seq, type, ACK_UNKNOWN);
+        return;
     }
     /* a known type with the wrong payload length */
     fw->rx_msg_errors++;
-    return ack(fw, seq, type, ACK_BAD_PAYLOAD, out, cap);
+    ack(fw, seq, type, ACK_BAD_PAYLOAD);
 }
 
-size_t fw_rx_byte(fw_t *fw, uint8_t byte, uint8_t *out, size_t cap)
+int fw_rx_byte(fw_t *fw, uint8_t byte)
 {
     if (!proto_rx_feed(&fw->rx, byte))
         return 0;
-    return fw_handle(fw, fw->rx.frame, fw->rx.frame_len, out, cap);
+    fw_handle(fw, fw->rx.frame, fw->rx.frame_len);
+    return 1;
 }
 
 static void trip(fw_t *fw, uint16_t flag)
@@ -344,29 +376,30 @@ size_t fw_telemetry(fw_t *fw, uint8_t *out, size_t cap)
 {
     uint8_t t[LEN_TELEMETRY];
     uint8_t worst = 0;
-    put_u32(t + 0, fw->tick_ms);
+    put_u32(t + TEL_TICK_MS, fw->tick_ms);
     for (uint8_t i = 0; i < 3; i++) {
-        put_u16(t + 4 + 2 * i, (uint16_t)fw->p[i]);
-        put_u16(t + 10 + 2 * i, fw->sp[i]);
-        put_u16(t + 16 + 2 * i, fw->fill[i]);
-        put_u16(t + 22 + 2 * i, fw->bleed[i]);
+        put_u16(t + TEL_P_DKPA + 2 * i, (uint16_t)fw->p[i]);
+        put_u16(t + TEL_SP_DKPA + 2 * i, fw->sp[i]);
+        put_u16(t + TEL_FILL + 2 * i, fw->fill[i]);
+        put_u16(t + TEL_BLEED + 2 * i, fw->bleed[i]);
         if (fw->sensor_count[i] > worst)
             worst = fw->sensor_count[i];
     }
-    put_u16(t + 28, fw->status);
-    t[30] = fw->fault_mask;
-    put_u16(t + 31, fw->rx.ok);
-    put_u16(t + 33, fw->rx.crc_errors);
-    put_u16(t + 35, fw->rx.frame_errors);
-    put_u16(t + 37, fw->rx_msg_errors);
-    t[39] = fw->last_host_seq;
-    put_u16(t + 40, fw->stick[0]);
-    put_u16(t + 42, fw->stick[1]);
-    put_u16(t + 44, fw->since_host_ms);
-    t[46] = fw->load_pct;
-    t[47] = fw->load_max_pct;
-    t[48] = worst;
-    return reply(fw, MSG_TELEMETRY, t, LEN_TELEMETRY, out, cap);
+    put_u16(t + TEL_STATUS, fw->status);
+    t[TEL_FAULT_MASK] = fw->fault_mask;
+    put_u16(t + TEL_RX_OK, fw->rx.ok);
+    put_u16(t + TEL_RX_CRC, fw->rx.crc_errors);
+    put_u16(t + TEL_RX_FRAME, fw->rx.frame_errors);
+    put_u16(t + TEL_RX_MSG, fw->rx_msg_errors);
+    t[TEL_LAST_SEQ] = fw->last_host_seq;
+    put_u16(t + TEL_STICK, fw->stick[0]);
+    put_u16(t + TEL_STICK + 2, fw->stick[1]);
+    put_u16(t + TEL_SINCE_HOST, fw->since_host_ms);
+    t[TEL_LOAD] = fw->load_pct;
+    t[TEL_LOAD_MAX] = fw->load_max_pct;
+    t[TEL_ADC_FAULTS] = worst;
+    put_u16(t + TEL_TX_DROPPED, fw->tx_dropped);
+    return proto_build(MSG_TELEMETRY, fw->tx_seq++, t, LEN_TELEMETRY, out, cap);
 }
 
 size_t fw_telemetry_if_due(fw_t *fw, uint8_t *out, size_t cap)

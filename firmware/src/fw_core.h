@@ -31,6 +31,15 @@
 #define FW_SENSOR_HIGH_CODE 972
 #define FW_SENSOR_TICKS 3
 #define FW_DEFAULT_TELEMETRY_MS 10
+/* Replies (ACK, INFO) wait in a queue of FW_REPLY_QUEUE; main.c builds and
+ * sends at most FW_REPLIES_PER_TICK of them per 1 ms tick, so that a burst of
+ * frames that each want an answer cannot stretch a tick past its period. A
+ * reply that finds the queue full is dropped and counted (telemetry
+ * tx_dropped); the frame itself still takes effect. One reply a tick (at
+ * most ~20 bytes) stays well inside the ~50 bytes a millisecond of the line
+ * next to the telemetry. */
+#define FW_REPLY_QUEUE 8
+#define FW_REPLIES_PER_TICK 1
 
 /* Gain limits: each gain fits a signed 16-bit word, so pid_step multiplies
  * 16 x 16 -> 32 bits (no overflow, and three times cheaper on the AVR than
@@ -72,6 +81,12 @@ int16_t code_to_dkpa(uint16_t code);
 #define FW_LATCHED (ST_ESTOP | ST_WATCHDOG | ST_OVERPRESSURE | ST_SENSOR)
 
 typedef struct {
+    uint8_t type;                 /* MSG_ACK or MSG_INFO */
+    uint8_t len;
+    uint8_t payload[LEN_INFO];    /* the longest reply payload */
+} fw_reply_t;
+
+typedef struct {
     pid_gains_t gains[3];
     uint8_t telemetry_period_ms;
     uint16_t sp[3];
@@ -89,16 +104,26 @@ typedef struct {
     uint16_t stick[2];
     uint8_t load_pct, load_max_pct;
     uint8_t telemetry_countdown;
+    fw_reply_t replies[FW_REPLY_QUEUE];
+    uint8_t reply_head, reply_count;
+    uint16_t tx_dropped;
     proto_rx_t rx;
 } fw_t;
 
+/* sizeof(fw_t), for hosts that allocate one (softcath.hardware.fwlib). */
+extern const uint16_t fw_state_size;
+
 void fw_init(fw_t *fw, uint8_t wdt_reset);
 void fw_default_gains(pid_gains_t *g);
-/* Feed one received byte. When it completes a message that needs an answer,
- * the answer frame is written to out and its length returned (else 0). */
-size_t fw_rx_byte(fw_t *fw, uint8_t byte, uint8_t *out, size_t cap);
-/* Handle one decoded frame (type, seq, payload); same return as fw_rx_byte. */
-size_t fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len, uint8_t *out, size_t cap);
+/* Feed one received byte. When it completes a frame, the frame takes effect
+ * and its answer, if it needs one, joins the reply queue. Returns 1 when the
+ * byte completed a valid frame. */
+int fw_rx_byte(fw_t *fw, uint8_t byte);
+/* Handle one decoded frame (type, seq, payload). */
+void fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len);
+/* The oldest queued reply as a wire frame in out (its length), or 0 when
+ * none waits; it leaves the queue. */
+size_t fw_next_reply(fw_t *fw, uint8_t *out, size_t cap);
 /* One 1 kHz control tick with fresh ADC codes: adc[0..2] transducers R, G, B,
  * adc[3..4] thumb-stick axes. Updates fw->fill / fw->bleed. */
 void fw_tick(fw_t *fw, const uint16_t adc[5]);

@@ -37,13 +37,21 @@ static volatile uint8_t sweep_done;
 /* Ring buffers between the USART interrupts and the main loop (power-of-two
  * sizes, single producer and single consumer each). */
 #define RX_SIZE 128
-#define RX_PER_TICK 64 /* more than the line brings in 1 ms, less than starves a tick */
+#define RX_PER_TICK 64 /* more than the line brings in 1 ms */
+/* Host frames are handled after the tick until 0.7 ms (Timer0 counts of 4 us)
+ * after it began, which leaves the rest of the period to the interrupts and
+ * the next sweep. Bytes beyond wait for the next tick; a flood that outruns
+ * that fills the ring, and the bytes the ring drops show up as damaged
+ * frames (counted in the telemetry). */
+#define RX_DEADLINE_COUNTS 175
 #define TX_SIZE 256
 static volatile uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t rx_head, rx_tail;
 static volatile uint8_t tx_buf[TX_SIZE];
 static volatile uint8_t tx_head, tx_tail;
-static uint16_t tx_dropped;
+/* Room a reply must leave in the transmit ring, so that the telemetry (what
+ * the host checks an E-stop against) never waits behind a burst of replies. */
+#define TX_TELEMETRY_ROOM (PROTO_MAX_ENCODED + 1)
 
 uint8_t mcusr_at_boot __attribute__((section(".noinit")));
 
@@ -108,11 +116,15 @@ ISR(USART0_UDRE_vect)
     tx_tail = (uint8_t)(tx_tail + 1); /* TX_SIZE is 256: wraps by itself */
 }
 
+static uint8_t tx_free(void)
+{
+    return (uint8_t)(tx_tail - tx_head - 1);
+}
+
 static void tx_write(const uint8_t *data, size_t len)
 {
-    uint8_t free_space = (uint8_t)(tx_tail - tx_head - 1);
-    if (len > free_space) {
-        tx_dropped++; /* never block the control loop on a slow host */
+    if (len > tx_free()) {
+        fw.tx_dropped++; /* never block the control loop on a slow host */
         return;
     }
     for (size_t i = 0; i < len; i++) {
@@ -166,6 +178,13 @@ static void hw_init(void)
     UCSR0B = (1 << RXEN0) | (1 << TXEN0) | (1 << RXCIE0);
 }
 
+/* Timer0 counts (4 us each) since `t0`; TCNT0 wraps at 250 in CTC mode. */
+static inline uint8_t timer0_since(uint8_t t0)
+{
+    uint8_t t1 = TCNT0;
+    return (uint8_t)(t1 >= t0 ? (unsigned)(t1 - t0) : t1 + 250u - t0);
+}
+
 static inline uint16_t duty_to_ocr(uint16_t permille)
 {
     uint16_t v = (uint16_t)(permille << 3); /* permille <= 1000, so no overflow */
@@ -195,32 +214,8 @@ int main(void)
 
     for (;;) {
         if (sweep_done) {
-            /* Host bytes once per tick, just before it, so that a set-point
-             * that arrived is used at once; waking for every byte cost more
-             * than the bytes themselves. At most RX_PER_TICK of them, so that
-             * a burst of garbage cannot starve the control loop (the line
-             * brings ~50 bytes per ms, the ring holds 127). */
-            /* the ISR only moves rx_head; read it once, and keep our tail
-             * in a register until the batch is done */
-            uint8_t head = rx_head, tail = rx_tail;
-            for (uint8_t budget = RX_PER_TICK; budget && tail != head; budget--) {
-                uint8_t b = rx_buf[tail];
-                tail = (uint8_t)((tail + 1) & (RX_SIZE - 1));
-                rx_tail = tail;
-                size_t n = fw_rx_byte(&fw, b, out, sizeof out);
-                if (n)
-                    tx_write(out, n);
-#ifdef FW_TEST_HOOKS
-                /* test build only: frame type 0x7E hangs the loop so that
-                 * the tests can watch the AVR watchdog reset the chip */
-                if (fw.rx.frame_len >= 2 && fw.rx.frame[0] == 0x7E) {
-                    fw.rx.frame_len = 0;
-                    for (;;) {
-                    }
-                }
-#endif
-            }
-
+            /* The control tick first, as soon as the samples are in, so that
+             * nothing the host sends can delay it. */
             uint16_t adc[N_ADC];
             uint8_t t0 = TCNT0;
             cli();
@@ -234,11 +229,43 @@ int main(void)
             size_t n = fw_telemetry_if_due(&fw, out, sizeof out);
             if (n)
                 tx_write(out, n);
-            uint8_t t1 = TCNT0;
-            /* work of this tick as a share of the 250-count Timer0 period
-             * (TCNT0 wraps at 250 in CTC mode); a sweep that completed while
-             * we worked means the tick overran its whole period */
-            uint8_t dt = (uint8_t)(t1 >= t0 ? (unsigned)(t1 - t0) : t1 + 250u - t0);
+            /* the reply budget: see FW_REPLIES_PER_TICK */
+            for (uint8_t k = 0; k < FW_REPLIES_PER_TICK && fw.reply_count &&
+                                tx_free() >= TX_TELEMETRY_ROOM + PROTO_MAX_ENCODED + 1; k++) {
+                n = fw_next_reply(&fw, out, sizeof out);
+                if (n)
+                    tx_write(out, n);
+            }
+
+            /* Then host bytes, until RX_DEADLINE_COUNTS after the tick began
+             * (and at most RX_PER_TICK of them): what arrived is used by the
+             * next tick; waking for every byte cost more than the bytes
+             * themselves. The ISR only moves rx_head; read it once, and keep
+             * our tail in a register until the batch is done. */
+            uint8_t head = rx_head, tail = rx_tail;
+            for (uint8_t budget = RX_PER_TICK; budget && tail != head; budget--) {
+                uint8_t b = rx_buf[tail];
+                tail = (uint8_t)((tail + 1) & (RX_SIZE - 1));
+                rx_tail = tail;
+                /* a completed frame is the costly part (decode, CRC, handling;
+                 * its answer joins the reply queue): check the time after each */
+                if (fw_rx_byte(&fw, b) && timer0_since(t0) >= RX_DEADLINE_COUNTS)
+                    budget = 1;
+#ifdef FW_TEST_HOOKS
+                /* test build only: frame type 0x7E hangs the loop so that
+                 * the tests can watch the AVR watchdog reset the chip */
+                if (fw.rx.frame_len >= 2 && fw.rx.frame[0] == 0x7E) {
+                    fw.rx.frame_len = 0;
+                    for (;;) {
+                    }
+                }
+#endif
+            }
+
+            /* work of this tick as a share of the 250-count Timer0 period;
+             * a sweep that completed while we worked means the tick overran
+             * its whole period */
+            uint8_t dt = timer0_since(t0);
             /* dt * 100 / 250 without a division: 103 / 256 = 0.402 */
             uint8_t pct = (uint8_t)(((uint16_t)dt * 103u) >> 8);
             if (sweep_done)

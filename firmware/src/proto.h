@@ -22,7 +22,7 @@
 #include <stdint.h>
 #include <stddef.h>
 
-#define PROTO_VERSION 1
+#define PROTO_VERSION 2
 
 /* Largest decoded frame (type + seq + payload + crc) either side accepts. */
 #define PROTO_MAX_FRAME 64
@@ -58,7 +58,7 @@
 #define LEN_ACK        3
 #define LEN_ACK_SETPOINT 9
 #define LEN_INFO       14
-#define LEN_TELEMETRY  49
+#define LEN_TELEMETRY  51
 
 /* ACK result codes. */
 #define ACK_OK         0
@@ -79,30 +79,41 @@
 #define ST_OVERRUN      (1u << 8) /* a control tick overran its period         */
 
 /*
- * Telemetry payload (LEN_TELEMETRY bytes), offsets:
- *   0  u32 tick_ms           ms since boot
- *   4  i16 p_dkpa[3]         measured pressures
- *  10  u16 sp_dkpa[3]        set-points in force
- *  16  u16 fill_permille[3]
- *  22  u16 bleed_permille[3]
- *  28  u16 status            ST_* flags
- *  30  u8  fault_mask        bits 0-2 sensor fault R,G,B; bits 3-5 over-pressure R,G,B
- *  31  u16 rx_ok             valid frames received
- *  33  u16 rx_crc_errors
- *  35  u16 rx_frame_errors   bad COBS, too short, oversized
- *  37  u16 rx_msg_errors     unknown type, bad length or field
- *  39  u8  last_host_seq
- *  40  u16 stick[2]          raw ADC codes of the thumb-stick axes
- *  44  u16 since_host_ms     ms since the last valid frame (saturates)
- *  46  u8  tick_load_pct     share of the last tick's period spent working
- *  47  u8  tick_load_max_pct largest since the last RESET
- *  48  u8  adc_fault_count   consecutive out-of-band samples (worst muscle)
- *
- * INFO payload (LEN_INFO bytes):
- *   0 u8 proto_version, 1 u16 fw_version, 3 u16 max_setpoint_dkpa,
- *   5 u16 overpressure_dkpa, 7 u16 heartbeat_timeout_ms, 9 u16 tick_hz,
- *  11 u8 telemetry_period_ms, 12 u16 baud_div100
+ * Telemetry payload (LEN_TELEMETRY bytes): the offsets below are the one
+ * definition of its layout (fw_telemetry writes through them; protocol.py's
+ * TELEMETRY_FIELDS must give the same offsets, and a test checks that).
  */
+#define TEL_TICK_MS        0  /* u32 ms since boot                                   */
+#define TEL_P_DKPA         4  /* i16[3] measured pressures                           */
+#define TEL_SP_DKPA       10  /* u16[3] set-points in force                          */
+#define TEL_FILL          16  /* u16[3] fill duties, permille                        */
+#define TEL_BLEED         22  /* u16[3] bleed duties, permille                       */
+#define TEL_STATUS        28  /* u16 ST_* flags                                      */
+#define TEL_FAULT_MASK    30  /* u8 bits 0-2 sensor fault R,G,B; 3-5 over-pressure   */
+#define TEL_RX_OK         31  /* u16 valid frames received                           */
+#define TEL_RX_CRC        33  /* u16 frames with a bad CRC                           */
+#define TEL_RX_FRAME      35  /* u16 bad COBS, too short, oversized                  */
+#define TEL_RX_MSG        37  /* u16 unknown type, bad length or field               */
+#define TEL_LAST_SEQ      39  /* u8 the host's last seq                              */
+#define TEL_STICK         40  /* u16[2] raw ADC codes of the thumb-stick axes        */
+#define TEL_SINCE_HOST    44  /* u16 ms since the last valid frame (saturates)       */
+#define TEL_LOAD          46  /* u8 share of the last tick's period spent working    */
+#define TEL_LOAD_MAX      47  /* u8 largest since the last RESET                     */
+#define TEL_ADC_FAULTS    48  /* u8 consecutive out-of-band samples (worst muscle)   */
+#define TEL_TX_DROPPED    49  /* u16 replies and frames not sent: the reply queue was
+                                 full, or the transmit buffer had no room            */
+
+/*
+ * INFO payload (LEN_INFO bytes), the same way (protocol.py's INFO_FIELDS).
+ */
+#define INFO_PROTO_VERSION  0  /* u8                      */
+#define INFO_FW_VERSION     1  /* u16                     */
+#define INFO_MAX_SETPOINT   3  /* u16 dkPa                */
+#define INFO_OVERPRESSURE   5  /* u16 dkPa                */
+#define INFO_HEARTBEAT_MS   7  /* u16 heartbeat timeout   */
+#define INFO_TICK_HZ        9  /* u16                     */
+#define INFO_TELEMETRY_MS  11  /* u8 telemetry period     */
+#define INFO_BAUD_DIV100   12  /* u16                     */
 
 uint16_t proto_crc16(const uint8_t *data, size_t len);
 uint16_t proto_crc16_update(uint16_t crc, uint8_t byte);

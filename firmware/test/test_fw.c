@@ -190,13 +190,10 @@ static size_t send(fw_t *fw, uint8_t type, uint8_t seq, const uint8_t *pl, size_
                    uint8_t *reply)
 {
     uint8_t frame[80];
-    size_t n = proto_build(type, seq, pl, len, frame, sizeof frame), r = 0;
-    for (size_t i = 0; i < n; i++) {
-        size_t k = fw_rx_byte(fw, frame[i], reply, 80);
-        if (k)
-            r = k;
-    }
-    return r;
+    size_t n = proto_build(type, seq, pl, len, frame, sizeof frame);
+    for (size_t i = 0; i < n; i++)
+        fw_rx_byte(fw, frame[i]);
+    return fw_next_reply(fw, reply, 80);
 }
 
 /* decode a reply frame into its raw form (type, seq, payload) */
@@ -310,6 +307,48 @@ static void test_safety(void)
     CHECK(frames == 50 / FW_DEFAULT_TELEMETRY_MS, "telemetry frames: %d", frames);
 }
 
+/* A burst of frames that each want an answer: the queue keeps the first
+ * FW_REPLY_QUEUE answers in order, drops and counts the rest, and every
+ * frame still takes effect. */
+static void test_reply_queue(void)
+{
+    static fw_t fw;
+    uint8_t frame[80], reply[80], raw[80];
+    fw_init(&fw, 0);
+    int burst = FW_REPLY_QUEUE + 5;
+    for (int k = 0; k < burst; k++) {
+        size_t n = proto_build(0x55, (uint8_t)k, NULL, 0, frame, sizeof frame);
+        for (size_t i = 0; i < n; i++)
+            fw_rx_byte(&fw, frame[i]);
+    }
+    CHECK(fw.reply_count == FW_REPLY_QUEUE && fw.tx_dropped == burst - FW_REPLY_QUEUE,
+          "queue %d, dropped %d", fw.reply_count, fw.tx_dropped);
+    CHECK(fw.rx_msg_errors == burst, "every frame counted (%d)", fw.rx_msg_errors);
+    for (int k = 0; k < FW_REPLY_QUEUE; k++) {
+        size_t n = fw_next_reply(&fw, reply, sizeof reply);
+        CHECK(n > 0 && decode(reply, n, raw) == PROTO_HEADER + LEN_ACK && raw[0] == MSG_ACK && raw[2] == k &&
+              raw[4] == ACK_UNKNOWN, "reply %d in order", k);
+    }
+    CHECK(fw_next_reply(&fw, reply, sizeof reply) == 0, "queue empty");
+    /* an E-stop whose answer is dropped still vents */
+    for (int k = 0; k < FW_REPLY_QUEUE; k++) {
+        size_t n = proto_build(MSG_HELLO, (uint8_t)k, NULL, 0, frame, sizeof frame);
+        for (size_t i = 0; i < n; i++)
+            fw_rx_byte(&fw, frame[i]);
+    }
+    size_t n = proto_build(MSG_ESTOP, 99, NULL, 0, frame, sizeof frame);
+    for (size_t i = 0; i < n; i++)
+        fw_rx_byte(&fw, frame[i]);
+    CHECK((fw.status & ST_ESTOP) && fw.bleed[0] == 1000 &&
+          fw.tx_dropped == burst - FW_REPLY_QUEUE + 1,
+          "E-stop with a full queue");
+    /* the count reaches the host */
+    n = fw_telemetry(&fw, reply, sizeof reply);
+    decode(reply, n, raw);
+    CHECK(get_u16(raw + 2 + TEL_TX_DROPPED) == fw.tx_dropped, "tx_dropped in telemetry");
+    CHECK(fw_state_size == sizeof(fw_t), "fw_state_size");
+}
+
 int main(int argc, char **argv)
 {
     test_vectors(argc > 1 ? argv[1] : "test/protocol_vectors.txt");
@@ -318,6 +357,7 @@ int main(int argc, char **argv)
     test_pid();
     test_transfer();
     test_safety();
+    test_reply_queue();
     printf("%d checks, %d failed\n", checks, failures);
     return failures ? 1 : 0;
 }

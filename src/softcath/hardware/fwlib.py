@@ -15,7 +15,7 @@ import numpy as np
 
 from .firmware import artifact
 
-__all__ = ["FirmwareCore", "load_library"]
+__all__ = ["FirmwareCore", "load_library", "state_size"]
 
 _LIB = None
 
@@ -32,8 +32,10 @@ def load_library() -> ctypes.CDLL:
         lib.proto_cobs_decode.restype = ctypes.c_int
         lib.proto_cobs_decode.argtypes = [u8p, ctypes.c_size_t, u8p, ctypes.c_size_t]
         lib.fw_init.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
-        lib.fw_rx_byte.restype = ctypes.c_size_t
-        lib.fw_rx_byte.argtypes = [ctypes.c_void_p, ctypes.c_uint8, u8p, ctypes.c_size_t]
+        lib.fw_rx_byte.restype = ctypes.c_int
+        lib.fw_rx_byte.argtypes = [ctypes.c_void_p, ctypes.c_uint8]
+        lib.fw_next_reply.restype = ctypes.c_size_t
+        lib.fw_next_reply.argtypes = [ctypes.c_void_p, u8p, ctypes.c_size_t]
         lib.fw_tick.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint16)]
         lib.fw_telemetry.restype = ctypes.c_size_t
         lib.fw_telemetry.argtypes = [ctypes.c_void_p, u8p, ctypes.c_size_t]
@@ -47,14 +49,25 @@ def _buf(data: bytes):
     return (ctypes.c_uint8 * max(1, len(data))).from_buffer_copy(data or b"\0")
 
 
-class FirmwareCore:
-    """One firmware state (``fw_t``) driven from Python; replies come back as wire bytes."""
+def state_size(lib: ctypes.CDLL | None = None) -> int:
+    """``sizeof(fw_t)`` as the firmware exports it (``fw_state_size``)."""
+    lib = lib or load_library()
+    return ctypes.c_uint16.in_dll(lib, "fw_state_size").value
 
-    _SIZE = 4096  # bytes reserved for fw_t (its real size is well under 1 kB)
+
+class FirmwareCore:
+    """One firmware state (``fw_t``) driven from Python; replies come back as wire bytes.
+
+    The firmware queues its replies (``FW_REPLY_QUEUE``) and ``main.c`` sends
+    at most ``FW_REPLIES_PER_TICK`` of them per tick; here :meth:`feed`
+    drains the queue after every frame, as a host with no tick budget would,
+    so a reply is lost only when one write holds more answered frames than
+    the queue (counted in the telemetry's ``tx_dropped``).
+    """
 
     def __init__(self) -> None:
         self.lib = load_library()
-        self._state = ctypes.create_string_buffer(self._SIZE)
+        self._state = ctypes.create_string_buffer(state_size(self.lib))
         self.lib.fw_init(self._state, 0)
         self._out = (ctypes.c_uint8 * 128)()
 
@@ -62,10 +75,15 @@ class FirmwareCore:
         """Feed received bytes; returns every reply frame the firmware produced."""
         replies = bytearray()
         for b in data:
-            n = self.lib.fw_rx_byte(self._state, b, self._out, len(self._out))
-            if n:
-                replies += bytes(self._out[:n])
-        return replies
+            if self.lib.fw_rx_byte(self._state, b):
+                replies += self._drain()
+        return bytes(replies)
+
+    def _drain(self) -> bytes:
+        out = bytearray()
+        while n := self.lib.fw_next_reply(self._state, self._out, len(self._out)):
+            out += bytes(self._out[:n])
+        return bytes(out)
 
     def tick(self, adc_codes) -> bytes:
         """One control tick with five ADC codes; returns the telemetry frame if one is due."""

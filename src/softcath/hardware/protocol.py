@@ -32,13 +32,14 @@ __all__ = [
     "MSG_SETPOINT", "MSG_GAINS", "MSG_HEARTBEAT", "MSG_ESTOP", "MSG_RESET", "MSG_CONFIG",
     "MSG_HELLO", "MSG_SETPOINT_STREAM", "MSG_TELEMETRY", "MSG_ACK", "MSG_INFO",
     "ACK_OK", "ACK_CLAMPED", "ACK_REFUSED", "ACK_BAD_PAYLOAD", "ACK_UNKNOWN", "ACK_NAMES",
-    "STATUS_BITS", "crc16", "crc16_reference", "cobs_encode", "cobs_decode", "build_frame",
+    "STATUS_BITS", "TELEMETRY_FIELDS", "INFO_FIELDS", "field_offsets",
+    "crc16", "crc16_reference", "cobs_encode", "cobs_decode", "build_frame",
     "Frame", "FrameParser", "Telemetry", "Ack", "Info", "Gains", "ProtocolError",
     "encode_setpoints", "encode_gains", "encode_config", "decode_message",
     "pa_to_dkpa", "dkpa_to_pa", "status_names", "fault_names",
 ]
 
-PROTO_VERSION = 1
+PROTO_VERSION = 2
 MAX_FRAME = 64  #: largest decoded frame: type + seq + payload + crc
 HEADER = 2
 CRC_LEN = 2
@@ -63,7 +64,7 @@ LEN_CONFIG = 1
 LEN_ACK = 3
 LEN_ACK_SETPOINT = 9
 LEN_INFO = 14
-LEN_TELEMETRY = 49
+LEN_TELEMETRY = 51
 
 ACK_OK = 0
 ACK_CLAMPED = 1
@@ -79,8 +80,32 @@ STATUS_BITS = {
     5: "venting", 6: "clamped", 7: "wdt_reset", 8: "overrun",
 }
 
-_TELEMETRY = struct.Struct("<I3h3H3H3HHBHHHHB2HHBBB")
-_INFO = struct.Struct("<BHHHHHBH")
+#: The telemetry payload, field by field: (name in proto.h's TEL_* offsets, struct code).
+#: The struct below is built from it, and a test checks its offsets against the header's.
+TELEMETRY_FIELDS = (
+    ("TICK_MS", "I"), ("P_DKPA", "3h"), ("SP_DKPA", "3H"), ("FILL", "3H"), ("BLEED", "3H"),
+    ("STATUS", "H"), ("FAULT_MASK", "B"), ("RX_OK", "H"), ("RX_CRC", "H"), ("RX_FRAME", "H"),
+    ("RX_MSG", "H"), ("LAST_SEQ", "B"), ("STICK", "2H"), ("SINCE_HOST", "H"), ("LOAD", "B"),
+    ("LOAD_MAX", "B"), ("ADC_FAULTS", "B"), ("TX_DROPPED", "H"),
+)
+#: The INFO payload the same way (proto.h's INFO_* offsets).
+INFO_FIELDS = (
+    ("PROTO_VERSION", "B"), ("FW_VERSION", "H"), ("MAX_SETPOINT", "H"), ("OVERPRESSURE", "H"),
+    ("HEARTBEAT_MS", "H"), ("TICK_HZ", "H"), ("TELEMETRY_MS", "B"), ("BAUD_DIV100", "H"),
+)
+
+
+def field_offsets(fields) -> dict[str, int]:
+    """Byte offset of each field of a packed little-endian layout."""
+    out, at = {}, 0
+    for name, code in fields:
+        out[name] = at
+        at += struct.calcsize("<" + code)
+    return out
+
+
+_TELEMETRY = struct.Struct("<" + "".join(code for _, code in TELEMETRY_FIELDS))
+_INFO = struct.Struct("<" + "".join(code for _, code in INFO_FIELDS))
 _GAINS = struct.Struct("<BiiiH")
 assert _TELEMETRY.size == LEN_TELEMETRY and _INFO.size == LEN_INFO and _GAINS.size == LEN_GAINS
 
@@ -375,6 +400,7 @@ class Telemetry:
     tick_load_pct: int
     tick_load_max_pct: int
     adc_fault_count: int
+    tx_dropped: int = 0
 
     @property
     def flags(self) -> tuple[str, ...]:
@@ -393,7 +419,7 @@ class Telemetry:
                    rx_ok=v[15], rx_crc_errors=v[16], rx_frame_errors=v[17],
                    rx_msg_errors=v[18], last_host_seq=v[19], stick=(v[20], v[21]),
                    since_host_ms=v[22], tick_load_pct=v[23], tick_load_max_pct=v[24],
-                   adc_fault_count=v[25])
+                   adc_fault_count=v[25], tx_dropped=v[26])
 
 
 @dataclass(frozen=True)
