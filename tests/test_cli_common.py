@@ -52,3 +52,43 @@ def test_bench_unknown_group(capsys):
 def test_help(flag):
     code, out, _ = run(flag)
     assert code == 0 and "softcath" in out
+
+
+def test_bare_command_prints_help():
+    code, out, err = run()
+    assert code == 2 and out == ""
+    assert "usage: softcath" in err and "workspace" in err and "reproduce" in err
+
+
+@pytest.mark.parametrize("argv,suggestion", [
+    (["fkk"], "did you mean 'fk'?"),
+    (["wrokspace"], "did you mean 'workspace'?"),
+    (["fk", "--method", "fsat"], "did you mean 'fast'?"),
+])
+def test_typo_suggests_the_closest_choice(capsys, argv, suggestion):
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and err.count("\n") == 1 and suggestion in err
+
+
+def test_no_suggestion_for_a_far_miss(capsys):
+    with pytest.raises(SystemExit):
+        main(["xyz"])
+    assert "did you mean" not in capsys.readouterr().err
+
+
+def test_pressure_in_pa_gets_a_hint(capsys):
+    assert main(["fk", "--pressure-kpa", "R=100000"]) == 2
+    err = capsys.readouterr().err
+    assert "--pressure-kpa R = 100000 kPa" in err and "[0, 827] kPa" in err
+    assert "did you give Pa? 100000 Pa is 100 kPa" in err
+    # Just above the limit is not a unit slip.
+    assert main(["fk", "--pressure-kpa", "R=900"]) == 2
+    assert "did you give" not in capsys.readouterr().err
+
+
+def test_repeated_muscle_refused(capsys):
+    assert main(["fk", "--pressure-kpa", "R=100", "--pressure-kpa", "r=200"]) == 2
+    err = capsys.readouterr().err
+    assert "gives R twice (100 and 200 kPa)" in err

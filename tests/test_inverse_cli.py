@@ -116,3 +116,15 @@ def test_non_integer_stick_is_a_usage_error(capsys):
         main(["stick", "--x", "1.5", "--y", "0"])
     assert exc.value.code == 2
     assert capsys.readouterr().err.count("\n") == 1
+
+
+def test_ik_outside_says_clamped_and_how_far(capsys):
+    code = main(["ik", "--target-mm", "100", "100"])
+    out = capsys.readouterr().out
+    assert code == 0
+    d = run_json(capsys, "ik", "--target-mm", "100", "100")
+    # The distance from the target to the point it was moved to (closed form: a hypot).
+    moved = float(np.hypot(100 - d["reached_mm"][0], 100 - d["reached_mm"][1]))
+    assert d["clamped"] and d["clamped_by_mm"] == pytest.approx(moved)
+    assert f"moved {moved:.3f} mm onto its edge" in out
+    assert "to the clamped point" in out and "tip to reached (mm)" in out

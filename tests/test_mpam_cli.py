@@ -78,9 +78,10 @@ def test_design_file_and_length_override(capsys, tmp_path):
 
 
 @pytest.mark.parametrize("argv, words", [
-    (["contraction", "--pressure-kpa", "-5"], ["--pressure-kpa = -5 kPa", "[0, 1034] kPa"]),
+    (["contraction", "--pressure-kpa", "-5"], ["--pressure-kpa = -5 kPa", "[0, 827] kPa"]),
     (["contraction", "--pressure-kpa", "nan"], ["--pressure-kpa", "finite", "kPa"]),
-    (["contraction", "--pressure-kpa", "1100"], ["--pressure-kpa = 1100 kPa", "1034"]),
+    # the design's limit, as fk and the device (paper section 2: 120 psi)
+    (["contraction", "--pressure-kpa", "1100"], ["--pressure-kpa = 1100 kPa", "[0, 827] kPa"]),
     (["contraction", "--pressure-kpa", "100", "--length-mm", "10"],
      ["--length-mm = 10 mm", "(10, inf) mm"]),
     (["contraction", "--pressure-kpa", "100", "--length-mm", "-3"], ["--length-mm = -3 mm"]),
@@ -108,3 +109,14 @@ def test_bad_input_exit_2_one_line(capsys, argv, words):
     assert err.count("\n") == 1 and "Traceback" not in err
     for w in words:
         assert w in err
+
+
+def test_loaded_muscle_explains_phase_and_critical_pressure(capsys):
+    # 1.69 N stretches the muscle at 50 kPa, and the load alone has closed the
+    # tube-braid gap (the improved model's eq. (4) root is negative).
+    code, out, _ = run(capsys, "mpam", "contraction", "--force-n", "1.69", "--pressure-kpa",
+                       "50")
+    assert code == 0
+    assert "negative: the load stretches it" in out
+    assert "contraction (tube pressed on the braid" in out
+    assert "0 kPa (the load alone has closed the tube-braid gap)" in out

@@ -95,8 +95,24 @@ def check_range(
         bad = shown >= hi if high_open else shown > hi
         if np.any(bad):
             v = shown[bad].flat[0] if shown.ndim else float(shown)
-            raise InputError(f"{name} = {_fmt(v)} {unit} is out of range; allowed {allowed} {unit}")
+            raise InputError(f"{name} = {_fmt(v)} {unit} is out of range; allowed {allowed} {unit}"
+                             + _unit_slip(v, unit, lo, hi))
     return arr
+
+
+#: unit a value is asked in -> (a unit people often type instead, its size in the asked unit)
+_UNIT_SLIPS = {"kPa": ("Pa", 1e-3), "mm": ("um", 1e-3)}
+
+
+def _unit_slip(value: float, unit: str, low: float | None, high: float | None) -> str:
+    """"; did you give Pa?" when a value far above the range would fit it in the usual slip."""
+    if unit not in _UNIT_SLIPS or high is None or value < 10 * high:
+        return ""
+    other, size = _UNIT_SLIPS[unit]
+    converted = value * size
+    if (low is None or converted >= low) and (high is None or converted <= high):
+        return f"; did you give {other}? {_fmt(value)} {other} is {_fmt(converted)} {unit}"
+    return ""
 
 
 def check_choice(name: str, value: str, choices: Iterable[str]) -> str:

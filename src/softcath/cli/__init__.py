@@ -56,6 +56,10 @@ def build_parser() -> ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv:  # a bare `softcath`: show what it can do rather than one usage error
+        parser.print_help(sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     return run_handler(args)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import math
 import sys
@@ -63,11 +64,24 @@ def plot_file(value: str) -> str:
 
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse that reports a usage error as one line on stderr with exit status 2."""
+    """argparse that reports a usage error as one line on stderr with exit status 2.
+
+    A mistyped choice (a subcommand, ``--method``...) gets the closest valid
+    one suggested.
+    """
 
     def error(self, message: str) -> None:  # type: ignore[override]
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
+
+    def _check_value(self, action, value):  # argparse's hook for every choices= check
+        if action.choices is not None and value not in action.choices:
+            choices = [str(c) for c in action.choices]
+            close = difflib.get_close_matches(str(value), choices, n=1, cutoff=0.6)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise argparse.ArgumentError(
+                action, f"invalid choice: {value!r}{hint} (choose from {', '.join(choices)})")
+        return super()._check_value(action, value)
 
 
 @dataclass
@@ -138,8 +152,16 @@ def format_table(rows: list[tuple[str, Any]]) -> str:
 
 
 def parse_named_values(items: list[str] | None, flag: str, unit: str,
-                       names: tuple[str, ...] = ("R", "G", "B")) -> dict[str, float]:
-    """Parse ``NAME=VALUE`` items (``--pressure-kpa R=689.4``) into a dict."""
+                       names: tuple[str, ...] = ("R", "G", "B"),
+                       limits: tuple[float, float] | None = None) -> dict[str, float]:
+    """Parse ``NAME=VALUE`` items (``--pressure-kpa R=689.4``) into a dict.
+
+    A name given twice is refused (the second would silently win); ``limits``
+    (in ``unit``) are checked per value, with a hint when the value looks
+    like it was given in the wrong unit (Pa for kPa).
+    """
+    from ..errors import check_range
+
     out: dict[str, float] = {}
     for item in items or []:
         name, sep, raw = item.partition("=")
@@ -156,6 +178,11 @@ def parse_named_values(items: list[str] | None, flag: str, unit: str,
             raise InputError(f"{flag} {name}={raw!r} is not a number of {unit}") from None
         if not math.isfinite(value):
             raise InputError(f"{flag} {name} must be a finite number of {unit}, got {raw}")
+        if name in out:
+            raise InputError(f"{flag} gives {name} twice ({_fmt_value(out[name])} and "
+                             f"{_fmt_value(value)} {unit}); give each muscle once")
+        if limits is not None:
+            check_range(f"{flag} {name}", value, unit, *limits)
         out[name] = value
     return out
 
@@ -179,6 +206,10 @@ def missing_extra_message(exc: ModuleNotFoundError) -> str:
     extra = extra_for_module(exc.name) or "all"
     return (f"this command needs the optional package {exc.name!r}; install it with "
             f"pip install 'softcath[{extra}]'")
+
+
+def _fmt_value(v: float) -> str:
+    return f"{v:.6g}"
 
 
 def run_handler(args: argparse.Namespace) -> int:

@@ -93,6 +93,9 @@ def _result_data(res) -> dict:
                                                              strict=True)},
         "predicted_tip_mm": tip * 1e3,
         "error_mm": float(np.linalg.norm(tip[:2] - target)) * 1e3,
+        # How far the target was moved onto the workspace, and the tip's miss of that point.
+        "clamped_by_mm": float(np.linalg.norm(np.asarray(res.reached_m) - target)) * 1e3,
+        "error_to_reached_mm": float(np.linalg.norm(tip[:2] - np.asarray(res.reached_m))) * 1e3,
         "angle_error_deg": math.degrees(float(angle_between(target, tip[:2]))),
         "converged": bool(res.converged),
         "iterations": int(res.iterations),
@@ -105,17 +108,20 @@ def _result_rows(d: dict) -> list[tuple[str, object]]:
         return " ".join(f"{c:.3f}" for c in v)
 
     p = d["pressures_kpa"]
+    clamped = (f"  (target outside the workspace: moved {d['clamped_by_mm']:.3f} mm onto "
+               "its edge)") if d["clamped"] else ""
+    to = ", to the clamped point" if d["clamped"] else ""
     return [
         ("method", d["method"]),
         ("target (mm)", xy(d["target_mm"])),
-        ("reached (mm)", xy(d["reached_mm"]) + ("  (clamped onto the workspace)"
-                                                if d["clamped"] else "")),
+        ("reached (mm)", xy(d["reached_mm"]) + clamped),
         ("sector", d["sector"]),
         ("pressure R G B (kPa)", f"{p['R']:.1f} {p['G']:.1f} {p['B']:.1f}"),
         ("predicted tip (mm)", xy(d["predicted_tip_mm"])),
         ("tip to target (mm)", f"{d['error_mm']:.4f}"),
+        *([("tip to reached (mm)", f"{d['error_to_reached_mm']:.4f}")] if clamped else []),
         ("angle error (deg)", f"{d['angle_error_deg']:.3f}"),
-        ("converged", f"{d['converged']} ({d['iterations']} iterations)"),
+        ("converged", f"{d['converged']}{to} ({d['iterations']} iterations)"),
     ]
 
 

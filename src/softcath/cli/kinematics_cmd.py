@@ -35,7 +35,8 @@ def _fk(args: argparse.Namespace) -> Output:
     from ..kinematics.equilibrium import default_model_name
 
     design = load_design_arg(args)
-    named = parse_named_values(args.pressure_kpa, "--pressure-kpa", "kPa")
+    named = parse_named_values(args.pressure_kpa, "--pressure-kpa", "kPa",
+                               limits=(0.0, design.max_pressure / 1e3))
     p_kpa = [named.get(name, 0.0) for name in MUSCLE_NAMES]
     segments = args.segments
     if segments is not None and segments < 1:

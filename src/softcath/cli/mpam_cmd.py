@@ -78,9 +78,8 @@ def _setup(args):
 
 
 def _pressure(design, flag: str, value: float) -> float:
-    """A pressure flag (kPa) checked against the design's transducer range; returns Pa."""
-    top = design.transducer_range / 1e3
-    return float(check_range(flag, value, "kPa", 0.0, top)) * 1e3
+    """A pressure flag (kPa) checked against the design's limit (as fk and the device); Pa."""
+    return float(check_range(flag, value, "kPa", 0.0, design.max_pressure / 1e3)) * 1e3
 
 
 def _force(flag: str, value: float) -> float:
@@ -113,21 +112,43 @@ def _contraction(args) -> Output:
         "converged": st.converged,
         "iterations": st.iterations,
     }
+    stretched = "; negative: the load stretches it" if data["contraction_mm"] < 0 else ""
     rows = [
         ("model", data["model"]),
         ("length", f"{data['length_mm']:.4g} mm"),
         ("pressure", f"{data['pressure_kpa']:.4g} kPa"),
         ("axial load", f"{f:.4g} N"),
-        ("contraction", f"{data['contraction_mm']:.4f} mm ({data['contraction_percent']:.2f} %)"),
+        ("contraction", f"{data['contraction_mm']:.4f} mm ({data['contraction_percent']:.2f} %"
+                        f"{stretched})"),
         ("final length", f"{data['final_length_mm']:.4f} mm"),
         ("braid angle", f"{data['braid_angle_deg']:.3f} deg"),
-        ("phase", data["phase"]),
-        ("critical pressure", f"{data['critical_pressure_kpa']:.4g} kPa"),
+        *_phase_rows(data, tube=math.isfinite(float(st.contact_pressure))),
     ]
     if math.isfinite(float(st.contact_pressure)):
         rows.append(("contact pressure", f"{data['contact_pressure_kpa']:.4g} kPa"))
     rows.append(("converged", f"{st.converged} ({st.iterations} iterations)"))
     return Output(data, format_table(rows))
+
+
+def _phase_rows(data: dict, tube: bool) -> list[tuple[str, str]]:
+    """The phase and critical pressure, with what they mean for this kind of model.
+
+    With a tube (the improved model) the phases are those of section 3.1:
+    before and after the tube touches the braid, whatever the sign of the
+    contraction; without one, the critical pressure is where the muscle stops
+    lengthening under the load.
+    """
+    crit = data["critical_pressure_kpa"]
+    if tube:
+        touching = data["phase"] == "contraction"
+        phase = data["phase"] + (" (tube pressed on the braid, eq. (5)-(7))" if touching
+                                 else " (tube not yet at the braid, eq. (3)-(4))")
+        note = ("the load alone has closed the tube-braid gap" if crit == 0 and
+                data["force_n"] > 0 else "where the tube reaches the braid, eq. (4)")
+    else:
+        phase = data["phase"]
+        note = "below it the muscle lengthens under this load"
+    return [("phase", phase), ("critical pressure", f"{crit:.4g} kPa ({note})")]
 
 
 def _curve(args) -> Output:

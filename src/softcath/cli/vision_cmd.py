@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design import MUSCLE_NAMES
-from ..errors import InputError, check_range
+from ..errors import InputError
 from ._common import (
     Output,
     add_command,
@@ -58,11 +58,9 @@ def _parse_triple(text: str, flag: str, unit: str) -> np.ndarray:
 
 
 def _pressures(args, design) -> tuple[dict[str, float], np.ndarray]:
-    named = parse_named_values(args.pressure_kpa, "--pressure-kpa", "kPa")
-    for name, v in named.items():
-        # the design's working range: nothing above its maximum is modelled as if allowed
-        check_range(f"--pressure-kpa {name}", v * 1e3, "kPa", 0.0, design.max_pressure,
-                    scale=1e-3)
+    # the design's working range: nothing above its maximum is modelled as if allowed
+    named = parse_named_values(args.pressure_kpa, "--pressure-kpa", "kPa",
+                               limits=(0.0, design.max_pressure / 1e3))
     kpa = {n: named.get(n, 0.0) for n in MUSCLE_NAMES}
     return kpa, np.array([kpa[n] for n in MUSCLE_NAMES]) * 1e3
 
