@@ -6,7 +6,7 @@ import pytest
 from softcath.design import PAPER_PROTOTYPE
 from softcath.errors import InputError
 from softcath.mpam import fast_contraction, get_model
-from softcath.mpam.thick_cylinder import _const
+from softcath.mpam.thick_cylinder.equations import _const
 
 MUSCLE = PAPER_PROTOTYPE.muscle
 IMPROVED = get_model("improved")

@@ -11,7 +11,8 @@ from softcath.design import PAPER_PROTOTYPE
 from softcath.errors import ConvergenceError, InputError
 from softcath.mpam import ImprovedModel, get_model, stiffness_curve
 from softcath.mpam._base import bracket_solve
-from softcath.mpam.thick_cylinder import _const, rod_load, stuck_stiffness
+from softcath.mpam.thick_cylinder import rod_load, stuck_stiffness
+from softcath.mpam.thick_cylinder.equations import _const
 
 MUSCLE = PAPER_PROTOTYPE.muscle
 IMPROVED = get_model("improved")
@@ -272,8 +273,8 @@ def test_bad_inputs_raise(name):
 
 def test_solver_failure_is_reported(monkeypatch):
     # A contact equation without a bracketed root must raise, not return a guess.
-    from softcath.mpam import thick_cylinder
+    from softcath.mpam.thick_cylinder import model
 
-    monkeypatch.setattr(thick_cylinder, "_THETA_HI", _const(MUSCLE).theta_lo + 1e-6)
+    monkeypatch.setattr(model, "_THETA_HI", _const(MUSCLE).theta_lo + 1e-6)
     with pytest.raises(ConvergenceError, match="no contact equilibrium at 689.4 kPa"):
         IMPROVED.contraction(MUSCLE, np.array([P100PSI, P120PSI]))

@@ -21,6 +21,9 @@ muscle shortens.
 
 For inner loops, :func:`fast_contraction` returns a callable built once per
 muscle (closed form or a bicubic table, see :mod:`.fast`).
+
+Models are found by name in a registry (:mod:`.registry`): :func:`register_model`
+adds one (docs/mpam-model.md, "Adding a model").
 """
 
 from __future__ import annotations
@@ -28,16 +31,25 @@ from __future__ import annotations
 from functools import lru_cache
 
 from ..design import MuscleGeometry
-from ..errors import InputError, check_choice, check_range
-from ._base import PHASES, MuscleModel, MuscleState, StiffnessCurve, stiffness_curve
-from .fast import ContractionTable, FastContraction, build_table
+from ..errors import InputError, check_range
+from ._base import (
+    PHASES,
+    BaseMuscleModel,
+    MuscleModel,
+    MuscleState,
+    StiffnessCurve,
+    stiffness_curve,
+)
+from .fast import ContractionTable, FastContraction
 from .hocking import HockingModel
 from .ideal import IdealModel
+from .registry import DEFAULT_MODEL, MODELS, get_model, model_names, register_model
 from .thick_cylinder import ImprovedModel
 from .tondu import TonduModel
 
 __all__ = [
     "MuscleModel",
+    "BaseMuscleModel",
     "MuscleState",
     "StiffnessCurve",
     "stiffness_curve",
@@ -45,6 +57,8 @@ __all__ = [
     "PHASES",
     "DEFAULT_MODEL",
     "get_model",
+    "register_model",
+    "model_names",
     "fast_contraction",
     "FastContraction",
     "ContractionTable",
@@ -54,34 +68,11 @@ __all__ = [
     "HockingModel",
 ]
 
-_FACTORIES = {
-    "improved": ImprovedModel,
-    "ideal": IdealModel,
-    "tondu": TonduModel,
-    "hocking": HockingModel,
-}
-
-#: Names of the models :func:`get_model` knows, the default first.
-MODELS: tuple[str, ...] = tuple(_FACTORIES)
-
-#: The model used when none is named.
-DEFAULT_MODEL = MODELS[0]
-
-
-_INSTANCES: dict[str, MuscleModel] = {}
-
-
-def get_model(name: str = DEFAULT_MODEL) -> MuscleModel:
-    """The model called ``name`` (one of :data:`MODELS`); unknown names raise InputError.
-
-    The models hold no state, so one instance per name is shared.
-    """
-    if not isinstance(name, str):
-        raise InputError(f"MPAM model name must be a string, got {name!r}")
-    check_choice("MPAM model", name, MODELS)
-    if name not in _INSTANCES:
-        _INSTANCES[name] = _FACTORIES[name]()
-    return _INSTANCES[name]
+# The built-in models, the default (improved) first.
+register_model("improved", ImprovedModel)
+register_model("ideal", IdealModel)
+register_model("tondu", TonduModel)
+register_model("hocking", HockingModel)
 
 
 #: Pressure range a fast table covers unless told otherwise: the paper's
@@ -113,15 +104,10 @@ def fast_contraction(muscle: MuscleGeometry, model: str = DEFAULT_MODEL, *,
     pmax = float(check_range("table pressure_max", pressure_max_pa, "kPa", 0.0, None,
                              low_open=True, scale=1e-3))
     fmax = float(check_range("table force_max", force_max_n, "N", 0.0, None, low_open=True))
-    scalar = getattr(m, "scalar_contraction", None)
+    scalar = m.scalar_contraction(muscle)
     if scalar is not None:
-        return FastContraction(muscle, m, scalar=scalar(muscle))
-    own = getattr(m, "fast_table", None)
-    if own is not None:
-        table = own(muscle, pmax, fmax, tolerance_m)
-        if table is None:  # the model has no table for this muscle: direct solves
-            return FastContraction(muscle, m)
-        return FastContraction(muscle, m, table=table)
-    table = build_table(lambda p, f: m.contraction(muscle, p, f), [(0.0, fmax, None)],
-                        pmax, fmax, tolerance=tolerance_m)
+        return FastContraction(muscle, m, scalar=scalar)
+    table = m.fast_table(muscle, pmax, fmax, tolerance_m)
+    if table is None:  # the model has no table for this muscle: direct solves
+        return FastContraction(muscle, m)
     return FastContraction(muscle, m, table=table)

@@ -7,6 +7,7 @@ rad. Contraction is positive when the muscle shortens (docs/architecture.md, fra
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -18,6 +19,8 @@ from ..errors import InputError, check_range
 __all__ = [
     "MuscleState",
     "MuscleModel",
+    "BaseMuscleModel",
+    "ScalarContraction",
     "PHASES",
     "check_pressure",
     "check_force",
@@ -73,9 +76,19 @@ class MuscleState:
     residual: float
 
 
+#: A closed form ``(pressure_pa, force_n) -> contraction_m`` for one point, in plain ``math``.
+ScalarContraction = Callable[[float, float], float]
+
+
 @runtime_checkable
 class MuscleModel(Protocol):
-    """What every MPAM model provides (``ideal``, ``tondu``, ``hocking``, ``improved``)."""
+    """What every MPAM model provides (``ideal``, ``tondu``, ``hocking``, ``improved``).
+
+    The first four methods are the model. The last two are the fast paths of
+    :func:`softcath.mpam.fast_contraction`, which a model may decline (return
+    None); :class:`BaseMuscleModel` gives both their defaults, so a new model
+    that subclasses it writes only the first four.
+    """
 
     name: str
 
@@ -94,6 +107,38 @@ class MuscleModel(Protocol):
     def critical_pressure(self, muscle: MuscleGeometry, force_n=0.0) -> np.ndarray:
         """Pressure (Pa) below which the muscle lengthens under axial load ``force_n`` (N)."""
         ...
+
+    def scalar_contraction(self, muscle: MuscleGeometry) -> ScalarContraction | None:
+        """The model's closed form for one point in plain ``math``, or None if it has none."""
+        ...
+
+    def fast_table(self, muscle: MuscleGeometry, pressure_max: float, force_max: float,
+                   tolerance: float):
+        """An evaluator with ``eval_scalar(p, f)``, ``eval_array(p, f)``, ``max_error``
+        (m) and ``pressure_max``/``force_max``, covering [0, pressure_max] Pa x
+        [0, force_max] N to ``tolerance`` (m); or None: then every point is solved
+        directly."""
+        ...
+
+
+class BaseMuscleModel:
+    """Defaults of the optional :class:`MuscleModel` methods; subclass it for a new model.
+
+    No closed form; a bicubic table of :func:`softcath.mpam.fast.build_table`
+    over the model's own :meth:`contraction` (smooth in pressure and load; a
+    model with a corner inside the range overrides :meth:`fast_table`, as the
+    improved model does).
+    """
+
+    def scalar_contraction(self, muscle: MuscleGeometry) -> ScalarContraction | None:
+        return None
+
+    def fast_table(self, muscle: MuscleGeometry, pressure_max: float, force_max: float,
+                   tolerance: float):
+        from .fast import build_table
+
+        return build_table(lambda p, f: self.contraction(muscle, p, f), [(0.0, force_max, None)],
+                           pressure_max, force_max, tolerance=tolerance)
 
 
 # --------------------------------------------------------------------------- input checks

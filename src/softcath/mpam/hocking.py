@@ -43,6 +43,7 @@ import numpy as np
 from ..design import MuscleGeometry
 from ..errors import ConvergenceError, check_range
 from ._base import (
+    BaseMuscleModel,
     MuscleState,
     bracket_solve,
     broadcast_inputs,
@@ -102,7 +103,7 @@ def _energy(g: _Geo, length, c10: float, c01: float):
     return g.la0 * out
 
 
-class HockingModel:
+class HockingModel(BaseMuscleModel):
     """Inextensible braid around a neo-Hookean / Mooney-Rivlin thick bladder, energy balance."""
 
     name = "hocking"

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..design import MuscleGeometry
 from ._base import (
+    BaseMuscleModel,
     MuscleState,
     broadcast_inputs,
     check_force,
@@ -71,7 +72,7 @@ def ideal_length(b: float, k: float, l0: float, pressure: np.ndarray,
     return np.where(pressure > 0.0, length, np.where(force > 0.0, b, l0))
 
 
-class IdealModel:
+class IdealModel(BaseMuscleModel):
     """Schulte / Chou-Hannaford inextensible braid, thin bladder, no end effects."""
 
     name = "ideal"

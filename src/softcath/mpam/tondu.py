@@ -28,6 +28,7 @@ import numpy as np
 from ..design import MuscleGeometry
 from ..errors import check_range
 from ._base import (
+    BaseMuscleModel,
     MuscleState,
     broadcast_inputs,
     check_force,
@@ -39,7 +40,7 @@ from ._base import (
 __all__ = ["TonduModel"]
 
 
-class TonduModel:
+class TonduModel(BaseMuscleModel):
     """Tondu-Lopez end-corrected braid model; ``k=None`` takes l_0 / (l_0 - 2 phi)."""
 
     name = "tondu"

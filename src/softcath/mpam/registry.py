@@ -1,0 +1,122 @@
+"""The MPAM models softcath knows by name: :func:`register_model` adds one.
+
+:func:`get_model` gives the one of a name (made once, shared).
+
+A model is registered with a factory (its class, or any callable returning a
+:class:`~softcath.mpam.MuscleModel`), or the string ``"package.module:Factory"``
+of one, imported on first use. docs/mpam-model.md, "Adding a model", tells how.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+
+from ..errors import InputError, check_choice
+from ._base import MuscleModel
+
+__all__ = ["register_model", "get_model", "model_names", "MODELS", "DEFAULT_MODEL"]
+
+#: The model used when none is named.
+DEFAULT_MODEL = "improved"
+
+
+@dataclass(frozen=True)
+class _Entry:
+    factory: Callable[[], MuscleModel] | str
+
+
+_REGISTRY: dict[str, _Entry] = {}
+_INSTANCES: dict[str, MuscleModel] = {}
+
+
+def register_model(name: str, factory: Callable[[], MuscleModel] | str, *,
+                   replace: bool = False) -> None:
+    """Make ``get_model(name)`` (and ``--model NAME`` of the commands) give this model.
+
+    ``factory()`` must return an object satisfying :class:`MuscleModel` whose
+    ``name`` is ``name`` (checked when it is first made). A string
+    ``"package.module:Factory"`` is imported only when the model is first used.
+    Registering a taken name is refused unless ``replace``.
+    """
+    plain = isinstance(name, str) and name.replace("_", "").replace("-", "").isalnum()
+    if not plain:
+        raise InputError(f"MPAM model name {name!r} must be letters, digits, '-' or '_'")
+    if name in _REGISTRY and not replace:
+        raise InputError(f"an MPAM model named {name!r} is already registered "
+                         "(pass replace=True to replace it)")
+    if isinstance(factory, str) and ":" not in factory:
+        raise InputError(f"model factory {factory!r} must be 'package.module:Factory'")
+    if not isinstance(factory, str) and not callable(factory):
+        raise InputError(f"model factory for {name!r} must be callable or 'module:Factory'")
+    _REGISTRY[name] = _Entry(factory)
+    _INSTANCES.pop(name, None)
+
+
+def model_names() -> tuple[str, ...]:
+    """The registered names, the default first, then in the order they were registered."""
+    names = list(_REGISTRY)
+    if DEFAULT_MODEL in names:
+        names.remove(DEFAULT_MODEL)
+        names.insert(0, DEFAULT_MODEL)
+    return tuple(names)
+
+
+class _Names(Sequence):
+    """A live view of :func:`model_names` (so ``MODELS`` includes models registered later)."""
+
+    def __getitem__(self, i):
+        return model_names()[i]
+
+    def __len__(self) -> int:
+        return len(_REGISTRY)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(model_names())
+
+    def __contains__(self, name) -> bool:
+        return name in _REGISTRY
+
+    def __eq__(self, other) -> bool:
+        return tuple(self) == tuple(other) if isinstance(other, Sequence) else NotImplemented
+
+    def __hash__(self) -> int:
+        return hash(tuple(self))
+
+    def __repr__(self) -> str:
+        return repr(model_names())
+
+
+#: Names of the models :func:`get_model` knows, the default first (a live view).
+MODELS: Sequence[str] = _Names()
+
+
+def _make(name: str) -> MuscleModel:
+    factory = _REGISTRY[name].factory
+    if isinstance(factory, str):
+        module, _, attr = factory.partition(":")
+        factory = getattr(importlib.import_module(module), attr)
+    model = factory()
+    if not isinstance(model, MuscleModel):
+        missing = [m for m in ("name", "contraction", "force", "state", "critical_pressure",
+                               "scalar_contraction", "fast_table") if not hasattr(model, m)]
+        raise TypeError(f"MPAM model {name!r} does not satisfy softcath.mpam.MuscleModel "
+                        f"(missing: {', '.join(missing)}; subclass BaseMuscleModel for the "
+                        "optional ones)")
+    if model.name != name:
+        raise TypeError(f"MPAM model registered as {name!r} calls itself {model.name!r}")
+    return model
+
+
+def get_model(name: str = DEFAULT_MODEL) -> MuscleModel:
+    """The model called ``name`` (one of :data:`MODELS`); unknown names raise InputError.
+
+    The models hold no state, so one instance per name is shared.
+    """
+    if not isinstance(name, str):
+        raise InputError(f"MPAM model name must be a string, got {name!r}")
+    check_choice("MPAM model", name, model_names())
+    if name not in _INSTANCES:
+        _INSTANCES[name] = _make(name)
+    return _INSTANCES[name]
