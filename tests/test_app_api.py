@@ -1,22 +1,25 @@
 """The teleoperation server's HTTP API and WebSocket: every endpoint, every bad input, the guards.
 
-The session runs the real control loop on the simulator (test_app_support).
+The session runs the real control loop on the simulator (tests/support/app.py).
 """
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
 import pytest
+
+pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcath[web]'")
+pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
+
 from fastapi.testclient import TestClient
 from starlette.testclient import WebSocketDenialResponse
 
 from softcath import PAPER_PROTOTYPE
 from softcath.app.server import create_app
 from softcath.errors import InputError
-from test_app_support import make_session, wait_for
+from support.app import make_session, wait_for
 
 MAX_KPA = PAPER_PROTOTYPE.max_pressure / 1e3  # 827 kPa, the paper's working maximum
 
@@ -58,12 +61,21 @@ def test_stick_moves_setpoints_and_tip(client):
     assert r.status_code == 200 and r.json()["ok"] is True
     st = settle(client, 20)
     assert st["stick"] == [400, 150]
-    assert max(st["pressures_kpa"]) > 100
-    assert all(0 <= p <= MAX_KPA for p in st["pressures_kpa"])
-    assert math.hypot(*st["tip_mm"][:2]) > 1.0
     # The target is the loop's stick mapping (section 5.2), shown in mm.
-    np.testing.assert_allclose(st["target_mm"], loop.stick_mapping.target_m(400, 150) * 1e3,
-                               atol=1e-3)
+    target_m = loop.stick_mapping.target_m(400, 150)
+    np.testing.assert_allclose(st["target_mm"], target_m * 1e3, atol=1e-3)
+    # The set-points are the inverse kinematics of that target, to the page's
+    # 0.01 kPa rounding, and within the design's range.
+    ik = loop.solver.solve(target_m, loop.method)
+    np.testing.assert_allclose(st["pressures_kpa"], ik.pressures_pa / 1e3, atol=0.006)
+    assert all(0 <= p <= MAX_KPA for p in st["pressures_kpa"])
+    # Once the simulator's pressures (time constant 20 ms) have reached the set-points,
+    # the shown tip is where the stand-in forward model puts it: on the point aimed at
+    # (the stand-in inverts exactly), to the page's 1 um rounding.
+    wait_for(lambda: np.allclose(state(client)["measured_kpa"], ik.pressures_pa / 1e3,
+                                 atol=0.01), timeout=5.0)
+    st = settle(client, 5)
+    np.testing.assert_allclose(st["tip_mm"][:2], np.asarray(ik.reached_m) * 1e3, atol=0.01)
 
 
 def test_target_and_clamp(client):

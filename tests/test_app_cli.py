@@ -12,13 +12,15 @@ import sys
 import textwrap
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pytest
 
+pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcath[web]'")
+httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
+
 from softcath.cli import main
 from softcath.store import Recorder, Recording
-from test_app_support import make_session, real_chain_available, wait_for
+from support.app import make_session, real_chain_available, wait_for
 
 TESTS = Path(__file__).resolve().parent
 
@@ -98,7 +100,7 @@ def test_export_and_list(capsys, recording, tmp_path):
 _SERVER = textwrap.dedent("""
     import sys
     sys.path.insert(0, {tests!r})
-    from test_app_support import make_session
+    from support.app import make_session
     from softcath.app.server import bind_socket, create_app, serve, url_of
     from softcath.store import Recorder
 

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcath[web]'")
+pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
+
 from fastapi.testclient import TestClient
 
 from softcath import PAPER_PROTOTYPE
@@ -13,7 +17,7 @@ from softcath.control import ControlLoop
 from softcath.errors import InputError
 from softcath.hardware import FirstOrderBackend
 from softcath.store import Recorder
-from test_inverse_support import fake_solver
+from support.inverse import fake_solver
 
 
 class FakeClock:

@@ -9,13 +9,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcath[web]'")
+pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
+
 from fastapi.testclient import TestClient
 
 from softcath import PAPER_PROTOTYPE
 from softcath.app.server import create_app
 from softcath.hardware import open_backend
 from softcath.hardware.firmware import ensure_built, toolchain_missing
-from test_app_support import make_session, wait_for
+from support.app import make_session, wait_for
 
 pytestmark = [pytest.mark.simavr,
               pytest.mark.skipif(toolchain_missing() is not None,

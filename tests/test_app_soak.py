@@ -9,10 +9,13 @@ from __future__ import annotations
 
 import logging
 
-import httpx
+import pytest
+
+pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcath[web]'")
+httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
 
 from softcath.app.soak import soak
-from test_app_support import live_server, make_session, wait_for
+from support.app import live_server, make_session, wait_for
 
 
 def test_short_soak_several_clients(caplog):

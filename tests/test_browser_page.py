@@ -1,6 +1,6 @@
 """The teleoperation page in a real browser (Debian's chromium driven by Playwright).
 
-The server runs the real control loop on the simulator (test_app_support).
+The server runs the real control loop on the simulator (tests/support/app.py).
 Each test drives the page the way a person does (pointer drags, keys, a
 gamepad) and checks what the page shows and what reached the back-end.
 """
@@ -12,14 +12,16 @@ import math
 import os
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pytest
+
+pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcath[web]'")
+httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
 
 from softcath import PAPER_PROTOTYPE
 from softcath.app.session import TeleopSession
 from softcath.hardware import FirstOrderBackend
-from test_app_support import chromium_args, live_server, make_session, wait_for
+from support.app import chromium_args, live_server, make_session, wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -55,11 +57,11 @@ def browser():
 
 @pytest.fixture(scope="module")
 def server():
-    from test_app_support import _solver
+    from support.loop import shared_solver
 
     backend = LinkBackend(PAPER_PROTOTYPE, time_constant_s=0.02)
     session = TeleopSession(PAPER_PROTOTYPE, backend, backend_name="sim", silence_s=5.0,
-                            loop_kwargs={"solver": _solver(), "pose": "slack"})
+                            loop_kwargs={"solver": shared_solver(), "pose": "slack"})
     with live_server(session) as srv:
         srv.backend = backend
         yield srv
@@ -351,7 +353,7 @@ def check_picture(path: Path, p: Page):
 def test_replay_on_the_page(browser, tmp_path):
     from softcath.app.replay import ReplaySession
     from softcath.store import Recorder
-    from test_inverse_support import fake_solver
+    from support.inverse import fake_solver
 
     path = tmp_path / "r.db"
     s = make_session()

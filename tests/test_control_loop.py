@@ -11,7 +11,7 @@ from softcath import PAPER_PROTOTYPE
 from softcath.control import ControlLoop, StepRecord
 from softcath.errors import InputError
 from softcath.hardware import FirstOrderBackend
-from test_inverse_support import fake_solver
+from support.inverse import fake_solver
 
 
 class FakeClock:

@@ -45,8 +45,10 @@ def test_preset_stated_values(preset):
 
 def test_flexural_rigidity_from_paper_tip_load():
     # Section 4: 0.1 N at the tip deflects ~15 mm; section 2: 50 mm long.
+    # Cantilever EI = F L^3 / (3 delta) = 0.1 N (50 mm)^3 / (3 x 15 mm) = 277.78 N mm^2
+    # (docs/design-gaps.md, "Flexural rigidity": 277.8 N mm^2).
     ei = flexural_rigidity_from_tip_load(0.1, 15e-3, 50e-3)
-    assert ei == pytest.approx(0.1 * 0.05**3 / (3 * 0.015))
+    assert ei * 1e6 == pytest.approx(277.78, abs=0.01)  # N mm^2
     # The paper's scheme (section 4, step 4) uses exactly this EI.
     assert PAPER_SCHEME.flexural_rigidity == pytest.approx(ei, rel=1e-9)
 
@@ -56,12 +58,15 @@ def test_locking_angle():
     assert math.degrees(LOCKING_ANGLE) == pytest.approx(54.7356, abs=1e-4)
 
 
-def test_braid_quantities_consistent():
-    m = PAPER_PROTOTYPE.muscle
-    # b cos(theta0) = l0 and b sin(theta0) = 2 pi N r (Fig. 4 braid unwrapped).
-    assert m.strand_length * math.cos(m.braid_angle) == pytest.approx(m.length)
-    assert m.strand_length * math.sin(m.braid_angle) == pytest.approx(
-        2 * math.pi * m.turns * m.braid_radius)
+def test_braid_quantities_of_the_stated_muscle():
+    # Fig. 4's braid unwrapped: b cos(theta0) = l0 and b sin(theta0) = 2 pi N r. For the
+    # stated 45 mm muscle, 36 deg braid and r = r_o = 0.55 mm (no gap): b = 45 / cos 36 deg
+    # = 55.623 mm and N = 55.623 sin 36 deg / (2 pi 0.55) = 9.4609 turns.
+    m = PAPER_PROTOTYPE.muscle.replace(length=45e-3, braid_angle=math.radians(36.0),
+                                       outer_radius=0.55e-3, initial_gap=0.0)
+    assert m.strand_length * 1e3 == pytest.approx(55.623, abs=5e-4)
+    assert m.turns == pytest.approx(9.4609, abs=1e-4)
+    assert m.braid_radius * 1e3 == pytest.approx(0.55)
 
 
 def test_toml_round_trip(tmp_path):

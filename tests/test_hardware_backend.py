@@ -119,7 +119,7 @@ def test_unknown_back_end_names_the_choices_with_their_usage():
 
 def test_a_registered_back_end_drives_the_control_loop(registry):
     from softcath.control import ControlLoop
-    from test_inverse_support import fake_solver
+    from support.inverse import fake_solver
 
     register_backend("recording", RecordingBackend)
     backend = open_backend("recording", PAPER_PROTOTYPE)

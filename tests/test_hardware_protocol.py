@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from softcath.hardware import protocol as P
@@ -132,8 +132,7 @@ def test_bit_flips_are_caught_and_split_reads_reassemble(payload, seq, flip, spl
     assert parser.feed(wire[:split]) + parser.feed(wire[split:]) == [
         P.Frame(P.MSG_TELEMETRY, seq, payload)]
     i = flip // 8
-    if i >= len(wire) - 1:
-        return
+    assume(i < len(wire) - 1)  # a flip in the frame, not in its trailing delimiter
     bad = bytearray(wire)
     bad[i] ^= 1 << (flip % 8)
     got = parser.feed(bytes(bad) + b"\x00")

@@ -1,6 +1,6 @@
 """``softcath ik``, ``stick``, ``trace`` and ``ik-accuracy``: fields, units, exit statuses.
 
-These run in-process against the closed-form stand-in (test_inverse_support)
+These run in-process against the closed-form stand-in (tests/support/inverse.py)
 put in place of the design's solver, so they test the command line alone;
 test_inverse_fk.py runs the same commands on the real forward model.
 """
@@ -16,7 +16,7 @@ from softcath import PAPER_PROTOTYPE
 from softcath.cli import main
 from softcath.inverse import solve as solve_mod
 from softcath.inverse.cache import design_key
-from test_inverse_support import fake_solver
+from support.inverse import fake_solver
 
 
 @pytest.fixture(autouse=True)

@@ -34,11 +34,12 @@ def test_sector_names_follow_the_paper():
 
 
 def test_vertices():
-    e = np.stack([np.cos(PAPER_ALPHA), np.sin(PAPER_ALPHA)], axis=1)
-    expected = [REACH[0] * e[0], REACH[0] * e[0] + REACH[1] * e[1], REACH[1] * e[1],
-                REACH[1] * e[1] + REACH[2] * e[2], REACH[2] * e[2],
-                REACH[2] * e[2] + REACH[0] * e[0]]
-    np.testing.assert_allclose(WS.vertices_m, expected, atol=1e-15)
+    # Section 5.1: vertices A_i e_i and A_i e_i + A_j e_j, counter-clockwise from A_R e_R,
+    # evaluated by hand for 25, 23, 24 mm at 307.5, 219, 75 deg (mm, 4 decimals):
+    # 25 (cos 307.5, sin 307.5) = (15.2190, -19.8338), etc.
+    expected_mm = [(15.2190, -19.8338), (-2.6553, -34.3082), (-17.8744, -14.4744),
+                   (-11.6627, 8.7079), (6.2117, 23.1822), (21.4307, 3.3484)]
+    np.testing.assert_allclose(WS.vertices_m * 1e3, expected_mm, atol=1e-4)
 
 
 def test_symmetric_hexagon_is_regular():
@@ -105,7 +106,7 @@ def test_clamp_keeps_direction_and_lands_on_boundary(x, y):
     if not dec.clamped:
         np.testing.assert_array_equal(dec.reached_m, v)
         assert dec.scale <= 1.0
-        return
+        return  # inside: nothing moved; the rest is about clamped points
     r = dec.reached_m
     # Same direction (Fig. 25: along the line to the origin), shorter.
     assert r[0] * v[1] - r[1] * v[0] == pytest.approx(0.0, abs=1e-18)

@@ -1,4 +1,4 @@
-"""Both IK methods against a closed-form forward model (test_inverse_support.FakeForward).
+"""Both IK methods against a closed-form forward model (support.inverse.FakeForward).
 
 The fake's answers are exact, so these tests check the inverse alone: the
 paper's method against its step-by-step reference, the model-based method's
@@ -19,7 +19,7 @@ from softcath import PAPER_PROTOTYPE
 from softcath.errors import InputError
 from softcath.inverse import SECTOR_PAIRS
 from softcath.inverse.trajectory import default_circle, default_line, trace
-from test_inverse_support import fake_solver
+from support.inverse import fake_solver
 
 PMIN, PMAX = PAPER_PROTOTYPE.min_working_pressure, PAPER_PROTOTYPE.max_pressure
 SOLVER = fake_solver()

@@ -11,7 +11,7 @@ from softcath import PAPER_PROTOTYPE
 from softcath.errors import ConvergenceError, InputError
 from softcath.inverse import cache
 from softcath.inverse.table import PressureTable, build_tables, load_or_build_tables
-from test_inverse_support import FakeForward
+from support.inverse import FakeForward
 
 PMIN = 137e3  # abstract: 137-827 kPa
 PMAX = 827e3

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from softcath.design import PAPER_PROTOTYPE
@@ -176,8 +176,7 @@ def test_models_agree_in_the_ideal_limit(p, f):
 def test_contraction_grows_with_pressure_above_critical(f, a, b):
     pc = float(IMPROVED.critical_pressure(MUSCLE, f))
     lo, hi = sorted((a, b))
-    if hi - lo < 1e-3:
-        return
+    assume(hi - lo >= 1e-3)
     p = pc + 1.0 + np.array([lo, hi]) * (1034e3 - pc - 1.0)
     st_ = IMPROVED.state(MUSCLE, p, f)
     if np.any(np.abs(st_.braid_angle - _const(MUSCLE).theta_lo) < 1e-9):

@@ -11,16 +11,15 @@ import pytest
 from softcath import PAPER_PROTOTYPE
 from softcath.errors import InputError
 from softcath.store import STEP_COLUMNS, Recorder, Recording, export_csv
-from test_app_support import make_session
+from support.loop import make_loop
 
 
 @pytest.fixture(scope="module")
 def records():
     """60 real StepRecords of the control loop: stick moves, a target, an E-stop."""
-    s = make_session()
+    loop = make_loop()
     out = []
     try:
-        loop = s.loop
         for k in range(60):
             if k == 5:
                 loop.set_stick(400, -120)
@@ -30,7 +29,7 @@ def records():
                 loop.estop()
             out.append(loop.step())
     finally:
-        s.stop()
+        loop.stop()
     return out
 
 

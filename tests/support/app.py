@@ -2,7 +2,7 @@
 
 The sessions here run the real ``softcath.control.ControlLoop`` on the
 first-order simulator back-end. The loop's inverse kinematics inverts the
-closed-form stand-in forward model of ``test_inverse_support`` (exact and
+closed-form stand-in forward model of :mod:`support.inverse` (exact and
 fast, not a model of the device), so that these tests exercise the app and
 the loop, not the kinematics; the command-line tests (``softcath teleop`` in a
 subprocess) run the shipped chain with the real forward model.
@@ -18,7 +18,8 @@ import pytest
 
 from softcath import PAPER_PROTOTYPE
 from softcath.hardware import FirstOrderBackend
-from test_inverse_support import fake_solver
+
+from .loop import shared_solver
 
 __all__ = ["make_session", "live_server", "chromium_args", "wait_for", "real_chain_available"]
 
@@ -26,15 +27,6 @@ __all__ = ["make_session", "live_server", "chromium_args", "wait_for", "real_cha
 #: (no sandbox, no GPU, no background network traffic).
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
-
-_SOLVER = None
-
-
-def _solver():
-    global _SOLVER
-    if _SOLVER is None:
-        _SOLVER = fake_solver()
-    return _SOLVER
 
 
 def make_session(*, tau_s: float = 0.02, recorder=None, backend=None, **kw):
@@ -52,7 +44,7 @@ def make_session(*, tau_s: float = 0.02, recorder=None, backend=None, **kw):
     kw.setdefault("rate_hz", 200.0)
     kw.setdefault("backend_name", backend.name)
     return TeleopSession(PAPER_PROTOTYPE, backend, recorder=recorder,
-                         loop_kwargs={"solver": _solver(), "pose": "slack"}, **kw)
+                         loop_kwargs={"solver": shared_solver(), "pose": "slack"}, **kw)
 
 
 @contextlib.contextmanager

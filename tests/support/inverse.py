@@ -6,7 +6,7 @@ monotonically; a two-muscle tip that is *not* the sum of the single-muscle
 deflections, but that sum turned by an angle growing with both deflections,
 about 9 degrees at the farthest reach like the paper's measured error). Every
 answer it gives is exact, so round trips through it test the inverse alone.
-The tests against the real forward model are in test_inverse_fk.py.
+The tests against the real forward model are in tests/test_inverse_fk.py.
 """
 
 from __future__ import annotations

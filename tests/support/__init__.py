@@ -1,0 +1,6 @@
+"""Helpers the tests share (not tests themselves).
+
+- :mod:`support.inverse`: a closed-form stand-in forward model and an IK solver on it;
+- :mod:`support.loop`: the real control loop on the first-order simulator with that solver;
+- :mod:`support.app`: a teleoperation session and a live server (needs the ``web`` extra).
+"""
