@@ -46,7 +46,7 @@ def test_curve_json_and_plot(capsys, tmp_path):
     data = json.loads(out)
     assert len(data["pressure_kpa"]) == 12 == len(data["contraction_mm"])
     assert data["pressure_kpa"][-1] == pytest.approx(827.0)
-    assert set(data["models"]) == {"improved", "ideal", "tondu", "hocking"}
+    assert set(data["models"]) == {"improved", "ideal", "tondu", "hocking", "braid-energy"}
     assert target.stat().st_size > 10_000  # the folder was created and a figure written
     code, out, _ = run(capsys, "mpam", "curve", "--from-kpa", "100", "--to-kpa", "500",
                        "--points", "5", "--model", "tondu")

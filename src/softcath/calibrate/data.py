@@ -458,8 +458,12 @@ def load_data(path: str | Path, *, tips: str | Path | None = None,
         return table
     if suffix in (".csv", ".txt", ""):
         return load_csv(p)
+    if suffix == ".toml":
+        from .figures import load_figures
+
+        return load_figures(p)
     raise InputError(f"data file {str(p)!r}: unknown kind {suffix!r}; give a .csv, .json or "
-                     "a recording (.sqlite)")
+                     "a recording (.sqlite), or stated figures (.toml)")
 
 
 def check_against_design(table: Dataset, design: EndEffectorDesign) -> None:

@@ -40,7 +40,14 @@ import numpy as np
 from ..design import EndEffectorDesign, save_design
 from ..errors import InputError, check_choice, check_writable_path
 from .data import Dataset, MuscleTable, TipTable, check_against_design
-from .params import FIT_BOUNDS, DesignParameter, resolve_fit_names, with_display_values
+from .figures import FigureTable, predict_figure
+from .params import (
+    FIT_BOUNDS,
+    PHYSICAL_BOUNDS,
+    DesignParameter,
+    resolve_fit_names,
+    with_display_values,
+)
 
 __all__ = [
     "ParameterEstimate",
@@ -101,7 +108,12 @@ class ParameterEstimate:
 
 @dataclass(frozen=True)
 class ResidualSummary:
-    """Model minus measurement for one data set (mm)."""
+    """Model minus measurement for one data set (mm; in sigmas for stated figures).
+
+    For a :class:`~softcath.calibrate.figures.FigureTable` the residuals are
+    (model - value) / sigma, dimensionless, and ``unit`` is ``"sigma"``; the
+    ``*_mm`` names are kept for the other kinds' sake.
+    """
 
     source: str
     kind: str
@@ -109,6 +121,7 @@ class ResidualSummary:
     rms_mm: float
     max_mm: float
     residuals_mm: np.ndarray  #: (rows,) contraction residual, or (rows, 2|3) tip residual
+    unit: str = "mm"
 
 
 @dataclass(frozen=True)
@@ -167,7 +180,7 @@ def resolve_model(model):
     """``(name, MuscleModel)`` from a model name (:data:`softcath.mpam.MODELS`) or an object.
 
     ``None`` takes the kinematics' default (the paper's improved model when
-    it is available).
+    it is available); :func:`calibrate` passes the design's own law instead.
     """
     from .. import mpam
     from ..kinematics.equilibrium import default_model_name
@@ -222,12 +235,23 @@ def _tip_residual(design, model, table: TipTable) -> tuple[np.ndarray, np.ndarra
     return (r if table.has_z else r[:, :2]), conv
 
 
+def _figure_residual(design, model, table: FigureTable) -> np.ndarray:
+    """(model - value) / sigma for each stated figure (dimensionless)."""
+    return np.array([(predict_figure(design, f, model) - f.value) / f.sigma
+                     for f in table.figures])
+
+
 def residuals(design: EndEffectorDesign, model, datasets) -> list[np.ndarray]:
-    """Model minus measurement (m) for each data set: (N,) contractions or (N, 2|3) tips."""
+    """Model minus measurement (m) for each data set: (N,) contractions or (N, 2|3) tips.
+
+    Stated figures (:class:`FigureTable`) give (model - value) / sigma instead.
+    """
     _, m = resolve_model(model)
     out = []
     for d in datasets:
-        if isinstance(d, MuscleTable):
+        if isinstance(d, FigureTable):
+            out.append(_figure_residual(design, m, d))
+        elif isinstance(d, MuscleTable):
             out.append(_muscle_residual(design, m, d))
         else:
             out.append(_tip_residual(design, m, d)[0])
@@ -241,7 +265,9 @@ def residuals_reference(design: EndEffectorDesign, model, datasets) -> list[np.n
     _, m = resolve_model(model)
     out = []
     for d in datasets:
-        if isinstance(d, MuscleTable):
+        if isinstance(d, FigureTable):  # one scalar model evaluation per figure already
+            out.append(_figure_residual(design, m, d))
+        elif isinstance(d, MuscleTable):
             r = []
             for k in range(len(d)):
                 muscle = _muscle_for(design, float(d.length[k]))
@@ -270,12 +296,14 @@ class _Problem:
     """The scaled variables of a fit and the map to designs."""
 
     def __init__(self, design: EndEffectorDesign, params: list[DesignParameter],
-                 datasets: list[Dataset]) -> None:
+                 datasets: list[Dataset], physical: bool = False) -> None:
         self.design = design
         self.params = params
         start, lo, hi = [], [], []
         for p in params:
             b_lo, b_hi = FIT_BOUNDS[p.name]
+            if physical and p.name in PHYSICAL_BOUNDS:
+                b_lo, b_hi = PHYSICAL_BOUNDS[p.name][:2]
             v = p.get_display(design)
             if p.name == _RECIPROCAL:
                 v = 0.0 if math.isinf(v) else 1.0 / v
@@ -324,19 +352,31 @@ class _Problem:
 def _summaries(datasets, res_list) -> tuple[ResidualSummary, ...]:
     out = []
     for d, r in zip(datasets, res_list, strict=True):
-        mm = np.asarray(r) * 1e3
+        figures = isinstance(d, FigureTable)
+        mm = np.asarray(r) * (1.0 if figures else 1e3)
         per_row = np.abs(mm) if mm.ndim == 1 else np.linalg.norm(mm, axis=1)
         out.append(ResidualSummary(d.source, d.kind, len(d), float(np.sqrt(np.mean(mm ** 2))),
-                                   float(np.max(per_row)), mm))
+                                   float(np.max(per_row)), mm,
+                                   "sigma" if figures else "mm"))
     return tuple(out)
 
 
 def _check_datasets(datasets, design, nparams: int) -> list[Dataset]:
-    if isinstance(datasets, (MuscleTable, TipTable)):
+    if isinstance(datasets, (MuscleTable, TipTable, FigureTable)):
         datasets = [datasets]
     datasets = list(datasets)
     if not datasets:
         raise InputError("calibration needs at least one data set (--data FILE)")
+    figures = [d for d in datasets if isinstance(d, FigureTable)]
+    if figures:
+        if len(figures) != len(datasets):
+            raise InputError("stated figures (.toml) are fitted on their own: their residuals "
+                             "count in sigmas, a table's in mm; give them in separate runs")
+        count = sum(len(d) for d in datasets)
+        if count < nparams:
+            raise InputError(f"{count} stated figure(s) cannot fit {nparams} parameter(s); "
+                             "give at least as many figures as parameters")
+        return datasets
     for d in datasets:
         if not isinstance(d, (MuscleTable, TipTable)):
             raise InputError(f"unknown data set {d!r}; load files with "
@@ -359,10 +399,12 @@ def _check_datasets(datasets, design, nparams: int) -> list[Dataset]:
 def _check_relevance(problem: _Problem, datasets, params, model, name: str) -> None:
     """Refuse parameters with no effect on any prediction of this data (J column = 0)."""
     kinds = {d.kind for d in datasets}
+    if any(isinstance(d, FigureTable) and d.kinematic for d in datasets):
+        kinds.add("tips")
     kinematic = {"muscle_offset_mm", "flexural_rigidity_n_mm2", "angle_r_deg", "angle_g_deg",
                  "angle_b_deg"}
     for p in params:
-        if p.name in kinematic and kinds == {"muscle"}:
+        if p.name in kinematic and "tips" not in kinds:
             raise InputError(f"{p.name} is a parameter of the end-effector; MPAM bench data "
                              "(pressure_kpa, contraction_mm) cannot fit it: give measured "
                              "tips or leave it out of --fit")
@@ -382,25 +424,33 @@ def _check_relevance(problem: _Problem, datasets, params, model, name: str) -> N
 
 
 def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
-              max_evaluations: int = 200) -> CalibrationResult:
+              max_evaluations: int = 200, bounds: str = "fit") -> CalibrationResult:
     """Fit the parameters named in ``fit`` to ``datasets``, starting from ``design``.
 
     Args:
         design: the start; every parameter not fitted keeps its value.
-        datasets: one or several :class:`MuscleTable` / :class:`TipTable`.
+        datasets: one or several :class:`MuscleTable` / :class:`TipTable`, or
+            :class:`FigureTable` s of stated figures (alone; residuals in sigmas,
+            intervals from the stated sigmas rather than from the scatter).
         fit: parameter names (``"E,gap,kappa"`` or a list; short names or
             design-file names, :mod:`softcath.calibrate.params`).
-        model: MPAM model name or object (default: the kinematics' default).
+        model: MPAM model name or object (default: the design's own law,
+            ``design.muscle.law``); the calibrated design records it.
         max_evaluations: cap on residual evaluations of the trust-region solver.
+        bounds: ``"fit"`` keeps each parameter in the wide :data:`FIT_BOUNDS`;
+            ``"physical"`` in the paper device's :data:`PHYSICAL_BOUNDS` where it
+            has one. Either way a fitted value outside the physical bounds is
+            named in the warnings.
     """
     from scipy.optimize import least_squares
     from scipy.stats import t as student_t
 
     t0 = time.perf_counter()
-    name, mobj = resolve_model(model)
+    name, mobj = resolve_model(design.muscle.law if model is None else model)
+    check_choice("bounds", bounds, ("fit", "physical"))
     params = resolve_fit_names(fit)
     datasets = _check_datasets(datasets, design, len(params))
-    problem = _Problem(design, params, datasets)
+    problem = _Problem(design, params, datasets, physical=bounds == "physical")
     _check_relevance(problem, datasets, params, mobj, name)
     before_list = residuals(design, mobj, datasets)
     before = _summaries(datasets, before_list)
@@ -415,6 +465,8 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
                         diff_step=DIFF_STEP, xtol=1e-10, ftol=1e-10, gtol=1e-10,
                         max_nfev=max_evaluations)
     final = problem.design_at(sol.x)
+    if isinstance(model, str) or model is None:
+        final = final.replace(muscle=final.muscle.replace(law=name))
     after_list = residuals(final, mobj, datasets)
     after = _summaries(datasets, after_list)
     kin_ok = True
@@ -426,7 +478,10 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
     k = len(params)
     dof = m - k
     ssr = float(np.sum(sol.fun ** 2))
-    s2 = ssr / dof
+    # Stated figures carry their own sigma: the residuals are already in sigmas,
+    # so the covariance is (J^T J)^-1 itself (known variance, normal quantile).
+    stated = isinstance(datasets[0], FigureTable)
+    s2 = 1.0 if stated else ssr / dof
     J = np.asarray(sol.jac, dtype=float)
     warnings: list[str] = []
     u, sv, vt = np.linalg.svd(J, full_matrices=False)
@@ -442,7 +497,7 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
         pair = np.argsort(-np.abs(weak))[:2]
         warnings.append("the data cannot separate " + " and ".join(params[i].name for i in pair)
                         + "; their confidence intervals are unbounded")
-    tq = float(student_t.ppf(0.5 + CONFIDENCE / 2, dof))
+    tq = float(student_t.ppf(0.5 + CONFIDENCE / 2, math.inf if stated else dof))
     internal = problem.to_internal(sol.x)
     std_internal = std_x * problem.typical
     active = np.asarray(sol.active_mask, dtype=int)
@@ -465,6 +520,13 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
             warnings.append(f"{p.name} ended at a bound of the fit "
                             f"({problem.lo[i]:g} .. {problem.hi[i]:g} "
                             f"{problem.internal_unit(p)}); its interval is not reliable")
+    for e in estimates:
+        if e.name in PHYSICAL_BOUNDS:
+            p_lo, p_hi, why = PHYSICAL_BOUNDS[e.name]
+            if not p_lo <= e.value <= p_hi:
+                warnings.append(f"{e.name} = {e.value:.6g} {e.unit} is outside the paper "
+                                f"device's physical range [{p_lo:g}, {p_hi:g}] {e.unit} "
+                                f"({why})")
     if not kin_ok:
         warnings.append("forward kinematics did not converge at some measured pressures with "
                         "the fitted design")
@@ -473,7 +535,8 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
         design=final, start_design=design, model=name, parameters=tuple(estimates),
         before=before, after=after, converged=converged, message=str(sol.message),
         iterations=int(sol.njev or 0), evaluations=int(sol.nfev), residual_count=m, dof=dof,
-        sigma_mm=math.sqrt(s2) * 1e3, correlation=corr, identifiable=identifiable,
+        sigma_mm=math.nan if stated else math.sqrt(s2) * 1e3,
+        correlation=corr, identifiable=identifiable,
         kinematics_converged=kin_ok, elapsed_s=time.perf_counter() - t0,
         warnings=tuple(warnings), muscle_model=mobj)
 

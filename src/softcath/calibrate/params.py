@@ -35,6 +35,7 @@ __all__ = [
     "PARAMETERS",
     "FIT_ALIASES",
     "FIT_BOUNDS",
+    "PHYSICAL_BOUNDS",
     "get_parameter",
     "resolve_fit_names",
     "apply_values",
@@ -182,6 +183,27 @@ FIT_BOUNDS: dict[str, tuple[float, float]] = {
     "angle_r_deg": (-360.0, 720.0),
     "angle_g_deg": (-360.0, 720.0),
     "angle_b_deg": (-360.0, 720.0),
+}
+
+
+#: The physical bounds of the paper's device (its stated geometry and materials), in each
+#: parameter's unit, with the reason. A calibration of that device keeps its fitted
+#: values inside them (``calibrate(..., bounds="physical")``); a value that only a
+#: wider range reaches is reported as outside physics, never used as a result.
+PHYSICAL_BOUNDS: dict[str, tuple[float, float, str]] = {
+    "bladder_modulus_mpa": (0.05, 5.0, "platinum-cured silicone rubbers, soft gels to hard "
+                                      "tubing grades (section 2: 'platinum cured silicone')"),
+    "braid_modulus_mpa": (1000.0, 5000.0, "nylon 6/6,6 monofilament, 1-5 GPa (section 2: "
+                                          "nylon strands)"),
+    "initial_gap_mm": (0.0, 0.05, "the MPAM is 'about 1.2 mm' in outer diameter (section 2): "
+                                  "r_o + gap + 2 r_n stays within about 0.65 mm"),
+    "muscle_offset_mm": (2.1, 3.45, "between the 3 mm inner spring (radius 1.5 mm) and the "
+                                    "8 mm body (radius 4 mm), less the MPAM's 0.6 mm radius "
+                                    "(section 2)"),
+    "flexural_rigidity_n_mm2": (50.0, 2000.0, "a two-spring backbone deflecting millimetres "
+                                              "under 0.1 N (section 4); wide"),
+    "frustum_length_mm": (0.0, 10.0, "measured 5 mm (Fig. 6-8), at most a few mm either way"),
+    "braid_angle_deg": (30.0, 42.0, "stated 36 deg (Fig. 6-8), a braiding tolerance"),
 }
 
 

@@ -9,6 +9,9 @@ Models (paper, section 3; one module each, all behind :class:`MuscleModel`):
 ``tondu``     Tondu-Lopez with the end-effect factor k (:mod:`.tondu`)
 ``hocking``   energy balance with an elastic (neo-Hookean or Mooney-Rivlin)
               bladder, after Kothera and Hocking-Wereley (:mod:`.hocking`)
+``braid-energy``  energy balance with the gap and the free tube of section 3.1,
+              inside the braid's virtual-work bound, no friction
+              (:mod:`.braid_energy`); the law of the physical prototype
 ============  ==================================================================
 
 Units are SI: pressures in Pa, forces in N, lengths in m. Every model takes
@@ -40,6 +43,7 @@ from ._base import (
     StiffnessCurve,
     stiffness_curve,
 )
+from .braid_energy import BraidEnergyModel
 from .fast import ContractionTable, FastContraction
 from .hocking import HockingModel
 from .ideal import IdealModel
@@ -66,6 +70,7 @@ __all__ = [
     "IdealModel",
     "TonduModel",
     "HockingModel",
+    "BraidEnergyModel",
 ]
 
 # The built-in models, the default (improved) first.
@@ -73,6 +78,7 @@ register_model("improved", ImprovedModel)
 register_model("ideal", IdealModel)
 register_model("tondu", TonduModel)
 register_model("hocking", HockingModel)
+register_model("braid-energy", BraidEnergyModel)
 
 
 #: Pressure range a fast table covers unless told otherwise: the paper's

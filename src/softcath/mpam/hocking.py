@@ -52,7 +52,7 @@ from ._base import (
     phase_labels,
 )
 
-__all__ = ["HockingModel"]
+__all__ = ["HockingModel", "wall_energy"]
 
 
 @dataclass(frozen=True)
@@ -88,19 +88,31 @@ def _geo(muscle: MuscleGeometry) -> _Geo:
                 sin0=math.sin(th0), l_max=l_max, phi=muscle.frustum_length)
 
 
-def _energy(g: _Geo, length, c10: float, c01: float):
-    """Strain energy U (J) of the bladder at active length ``length`` (real or complex)."""
-    lz = length / g.la0
-    r_out2 = g.ro * g.ro * (1.0 - (length / g.b) ** 2) / (g.sin0 * g.sin0)
-    c = lz * r_out2 - g.ro * g.ro
-    t1 = math.pi / lz * (g.a0 + 2.0 * c * g.log_r)
-    t2 = math.pi / lz * (g.a0 - c * np.log((g.ro * g.ro + c) / (g.ri * g.ri + c)))
-    i1 = t1 + t2 + math.pi * g.a0 * (lz * lz - 3.0)
+def wall_energy(la0: float, ri: float, ro: float, lz, c, c10: float, c01: float = 0.0):
+    """Strain energy U (J) of a thick incompressible tube of active length ``la0`` at rest.
+
+    Reference radii ``ri`` < ``ro``; deformed at axial stretch ``lz`` with
+    r(R)^2 = (R^2 + c) / lz. Neo-Hookean (``c10``) plus Mooney-Rivlin
+    (``c01``) constants in Pa; the invariants integrate in closed form over
+    the wall. Real or complex ``lz`` and ``c`` (for complex-step derivatives).
+    """
+    a0 = ro * ro - ri * ri
+    log_r = math.log(ro / ri)
+    t1 = math.pi / lz * (a0 + 2.0 * c * log_r)
+    t2 = math.pi / lz * (a0 - c * np.log((ro * ro + c) / (ri * ri + c)))
+    i1 = t1 + t2 + math.pi * a0 * (lz * lz - 3.0)
     out = c10 * i1
     if c01:
-        i2 = lz * lz * (t1 + t2) + math.pi * g.a0 * (1.0 / (lz * lz) - 3.0)
+        i2 = lz * lz * (t1 + t2) + math.pi * a0 * (1.0 / (lz * lz) - 3.0)
         out = out + c01 * i2
-    return g.la0 * out
+    return la0 * out
+
+
+def _energy(g: _Geo, length, c10: float, c01: float):
+    """Strain energy U (J) of the bladder bonded to the braid at active length ``length``."""
+    lz = length / g.la0
+    r_out2 = g.ro * g.ro * (1.0 - (length / g.b) ** 2) / (g.sin0 * g.sin0)
+    return wall_energy(g.la0, g.ri, g.ro, lz, lz * r_out2 - g.ro * g.ro, c10, c01)
 
 
 class HockingModel(BaseMuscleModel):

@@ -1,0 +1,125 @@
+"""Stated figures as calibration data, the guided arc, and a fit with known truth."""
+
+import math
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from softcath.calibrate import calibrate, load_data
+from softcath.calibrate.figures import Figure, FigureTable, load_figures, predict_figure
+from softcath.calibrate.guided_arc import blocked_tip_force, guided_arc
+from softcath.design import PAPER_SCHEME
+from softcath.errors import InputError
+from softcath.mpam import get_model
+
+LAW = get_model("braid-energy")
+DESIGN = PAPER_SCHEME.replace(
+    muscle_offset=3.2e-3,
+    muscle=PAPER_SCHEME.muscle.replace(bladder_modulus=0.6e6, initial_gap=0.03e-3,
+                                       braid_friction=0.0, law="braid-energy"))
+
+
+def _paper_figures_path():
+    return resources.files("softcath").joinpath("data", "calibration", "paper_figures.toml")
+
+
+def test_paper_figures_file():
+    table = load_figures(_paper_figures_path())
+    assert "THE PAPER'S STATED FIGURES" in _paper_figures_path().read_text()
+    kinds = [f.kind for f in table.figures]
+    assert kinds == ["free_contraction", "free_contraction", "stiffness",
+                     "bending_deflection", "tip_deflection"]
+    # Section 4.1 (7.6 mm), section 3 (20 % of 45 mm), Fig. 8 (0.63 N/mm),
+    # section 4 (0.1 N -> 15 mm), Fig. 15 (20.4 mm at R 689.4 kPa).
+    assert [f.value for f in table.figures] == [7.6, 9.0, 0.63, 15.0, 20.4]
+    assert all(f.source and f.sigma > 0 for f in table.figures)
+    assert table.kinematic
+
+
+def test_bending_figure_is_the_cantilever_closed_form():
+    # Section 4: EI = F L^3 / 3 d over the 50 mm end-effector, so 0.1 N gives 15 mm back.
+    fig = Figure("bending_deflection", 15.0, 1.5, "section 4", force_n=0.1)
+    assert predict_figure(PAPER_SCHEME, fig, LAW) == pytest.approx(15.0, rel=1e-12)
+
+
+def test_guided_arc_single_muscle_is_the_closed_form():
+    pose = guided_arc(DESIGN, [689.4e3, 0.0, 0.0])
+    assert pose.converged
+    a, ei, length = DESIGN.muscle_offset, DESIGN.flexural_rigidity, DESIGN.backbone_length
+    kappa = float(np.linalg.norm(pose.curvature))
+    # Passive muscles G and B pull back a little; R's tension alone is the closed form
+    # kappa = a |sum F_i u_i| / EI (guided tendon, constant moment).
+    u = np.stack([np.cos(DESIGN.muscle_angles), np.sin(DESIGN.muscle_angles)], axis=1)
+    resultant = a * np.linalg.norm(u.T @ np.array(pose.forces))
+    assert kappa * ei == pytest.approx(resultant, rel=1e-9)
+    # R's path on the arc: L (1 - a kappa . u_R); its force is the law's at that length.
+    lr = DESIGN.muscle.length * (1 - a * float(pose.curvature @ u[0]))
+    assert pose.lengths[0] == pytest.approx(lr, rel=1e-12)
+    assert pose.forces[0] == pytest.approx(float(LAW.force(DESIGN.muscle, 689.4e3, lr)),
+                                           rel=1e-9)
+    # Tip of an arc: lateral (1 - cos kL)/k, axial sin(kL)/k.
+    th = kappa * length
+    assert pose.lateral == pytest.approx((1 - math.cos(th)) / kappa, rel=1e-12)
+    assert pose.tip[2] == pytest.approx(math.sin(th) / kappa, rel=1e-12)
+
+
+def test_guided_arc_equal_pressures_120_degrees_apart_do_not_bend():
+    sym = DESIGN.replace(muscle_angles=tuple(math.radians(v) for v in (0.0, 120.0, 240.0)))
+    pose = guided_arc(sym, [600e3, 600e3, 600e3])
+    assert pose.converged and pose.lateral < 1e-9
+
+
+def test_blocked_tip_force_small_deflection_beam():
+    # Ft = 3 M / 2L with M = a F (tip held on the axis): below the muscle held straight.
+    ft = blocked_tip_force(DESIGN, 827e3)
+    f_straight = float(LAW.force(DESIGN.muscle, 827e3, DESIGN.muscle.length))
+    assert 0 < ft < 1.5 * DESIGN.muscle_offset * f_straight / DESIGN.backbone_length
+
+
+def test_fit_recovers_known_truth(tmp_path):
+    # Synthetic truth: figures made by the model at known E, a, EI, fitted from elsewhere.
+    truth = DESIGN.replace(muscle_offset=3.0e-3, flexural_rigidity=250e-6,
+                           muscle=DESIGN.muscle.replace(bladder_modulus=0.8e6))
+    figs = [Figure("free_contraction", 0.0, 0.3, "synthetic", pressure_kpa=689.4),
+            Figure("free_contraction", 0.0, 0.3, "synthetic", pressure_kpa=413.0),
+            Figure("bending_deflection", 0.0, 1.0, "synthetic", force_n=0.1),
+            Figure("tip_deflection", 0.0, 1.0, "synthetic", pressures_kpa=(689.4, 0.0, 0.0))]
+    figs = [Figure(f.kind, predict_figure(truth, f, LAW), f.sigma, f.source, f.pressure_kpa,
+                   f.force_n, f.pressures_kpa) for f in figs]
+    res = calibrate(DESIGN, [FigureTable("synthetic", tuple(figs))], "E,a,EI")
+    assert res.converged and res.model == "braid-energy"
+    assert res.estimate("E").value == pytest.approx(0.8, rel=1e-4)
+    assert res.estimate("a").value == pytest.approx(3.0, rel=1e-4)
+    assert res.estimate("EI").value == pytest.approx(250.0, rel=1e-4)
+    assert res.after[0].unit == "sigma" and res.after[0].rms_mm < 1e-4
+    for name, true in (("E", 0.8), ("a", 3.0), ("EI", 250.0)):
+        assert res.estimate(name).contains(true)
+
+
+def test_figures_refused_with_tables_and_when_too_few(tmp_path):
+    table = load_figures(_paper_figures_path())
+    csv = tmp_path / "bench.csv"
+    csv.write_text("pressure_kpa,contraction_mm\n200,1\n400,4\n600,6\n")
+    with pytest.raises(InputError, match="fitted on their own"):
+        calibrate(DESIGN, [table, load_data(csv)], "E")
+    few = FigureTable("x", table.figures[:2])
+    with pytest.raises(InputError, match="cannot fit 3 parameter"):
+        calibrate(DESIGN, [few], "E,gap,phi")
+    with pytest.raises(InputError, match="muscle_offset_mm is a parameter of the end-effector"):
+        calibrate(DESIGN, [few], "a")
+
+
+def test_bad_figure_files(tmp_path):
+    bad = tmp_path / "f.toml"
+    bad.write_text('[[figure]]\nkind = "speed"\nvalue = 1\nsigma = 1\nsource = "x"\n')
+    with pytest.raises(InputError, match="unknown kind 'speed'"):
+        load_figures(bad)
+    bad.write_text('[[figure]]\nkind = "stiffness"\nvalue = 1\nsigma = 0\nsource = "x"\n'
+                   'pressure_kpa = 758\n')
+    with pytest.raises(InputError, match="sigma = 0 must be above 0"):
+        load_figures(bad)
+    bad.write_text('[[figure]]\nkind = "stiffness"\nvalue = 1\nsigma = 1\nsource = "x"\n'
+                   'pressure_kpa = 758000\n')
+    with pytest.raises(InputError, match="Pa or psi"):
+        load_figures(bad)
