@@ -51,6 +51,9 @@ def register(sub) -> None:
                    help="only this session (default: all)")
     p.add_argument("--backbone", action="store_true",
                    help="add the backbone polyline columns bbK_x_mm, bbK_y_mm, bbK_z_mm")
+    p.add_argument("--salvage", action="store_true",
+                   help="from a damaged recording, write every row that can still be read "
+                        "(what cannot is counted and reported)")
 
 
 def _server_flags(p: argparse.ArgumentParser) -> None:
@@ -126,7 +129,7 @@ def _teleop(args) -> Output:
 def _teleop_serve(args, design, silence, allowed, stream_hz, sock, create_app, TeleopSession,
                   open_backend) -> Output:
     recorder = None
-    if args.record:
+    if args.record is not None:  # an empty name is refused by the recorder, never ignored
         from ..store import Recorder
 
         recorder = Recorder(args.record, backend=args.backend, rate_hz=args.rate_hz,
@@ -162,8 +165,13 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock, create_app, T
     if p95 is not None:
         rows.append(("stick -> set-point p95 (ms)", p95))
     if recorder is not None:
+        rec_stats = recorder.stats()  # after close: the final counts
+        data["recording"] = rec_stats
         rows.append(("recorded to", str(recorder.path)))
-        rows.append(("rows written", stats["recording"]["rows_written"]))
+        rows.append(("rows written", rec_stats["rows_written"]))
+        rows.append(("rows dropped", rec_stats["rows_dropped"]))
+        if rec_stats["error"]:
+            rows.append(("recording problem", rec_stats["error"]))
     return Output(data, format_table(rows))
 
 
@@ -173,7 +181,10 @@ def _replay(args) -> Output:
     if args.list:
         with Recording(args.recording) as rec:
             sessions = rec.sessions()
-        data = {"recording": args.recording, "sessions": [
+            damage = rec.damage
+        if damage:
+            sys.stderr.write(f"softcath: warning: {args.recording}: {damage}\n")
+        data = {"recording": args.recording, "damage": damage, "sessions": [
             {"id": s.id, "started_utc": s.started_utc, "backend": s.backend,
              "rate_hz": s.rate_hz, "steps": s.steps, "duration_s": round(s.duration_s, 3),
              "note": s.note} for s in sessions]}
@@ -225,10 +236,14 @@ def _export(args) -> Output:
     from ..store import export_csv
 
     res = export_csv(args.recording, args.csv, session_id=args.session,
-                     backbone=args.backbone)
+                     backbone=args.backbone, salvage=args.salvage)
     data = {"recording": args.recording, "csv": str(res.path), "rows": res.rows,
-            "sessions": list(res.sessions), "columns": list(res.columns)}
-    return Output(data, format_table([("recording", args.recording), ("csv", str(res.path)),
-                                      ("rows", res.rows),
-                                      ("sessions", ", ".join(map(str, res.sessions))),
-                                      ("columns", len(res.columns))]))
+            "sessions": list(res.sessions), "columns": list(res.columns),
+            "rows_unreadable": res.rows_unreadable, "damage": res.damage}
+    rows = [("recording", args.recording), ("csv", str(res.path)), ("rows", res.rows),
+            ("sessions", ", ".join(map(str, res.sessions))), ("columns", len(res.columns))]
+    if res.damage:
+        sys.stderr.write(f"softcath: warning: {args.recording}: {res.damage}; "
+                         f"{res.rows} readable row(s) written\n")
+        rows.append(("unreadable rows", res.rows_unreadable))
+    return Output(data, format_table(rows))

@@ -4,18 +4,27 @@ The CSV has the ``steps`` columns of :mod:`softcath.store.schema` with their
 units in the names, plus ``session_id``; with ``backbone=True`` the backbone
 polyline follows as ``bb0_x_mm, bb0_y_mm, bb0_z_mm, bb1_x_mm, ...``. Rows are
 streamed from SQLite, so a recording of hours does not have to fit in memory.
+
+The CSV is created private (0600). It is never written over its recording (or
+its ``-wal``/``-shm``) nor over any SQLite file. A recording whose write-ahead
+log is damaged, or whose pages cannot all be read, is refused unless
+``salvage=True``: then every readable row is written, and
+:attr:`ExportResult.rows_unreadable` and :attr:`ExportResult.damage` say what
+was not.
 """
 
 from __future__ import annotations
 
 import csv
-import sqlite3
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, check_writable_path
+from ..fileio import PRIVATE, refuse_same_file
 from .reader import Recording
 from .schema import STEP_COLUMNS
 
@@ -30,6 +39,8 @@ class ExportResult:
     rows: int
     sessions: tuple[int, ...]
     columns: tuple[str, ...]
+    rows_unreadable: int = 0  # rows that salvage could not read (damaged pages)
+    damage: str | None = None  # what is wrong with the recording, when salvaged
 
 
 def _fmt(v) -> str:
@@ -41,53 +52,112 @@ def _fmt(v) -> str:
 
 
 def export_csv(recording: str | Path, out: str | Path, *, session_id: int | None = None,
-               backbone: bool = False) -> ExportResult:
-    """Export the steps of one session (or, with ``session_id=None``, of all) to ``out``."""
-    out_path = Path(out)
-    if out_path.parent and not out_path.parent.exists():
-        raise InputError(f"cannot write {str(out_path)!r}: folder {str(out_path.parent)!r} "
-                         "does not exist")
+               backbone: bool = False, salvage: bool = False) -> ExportResult:
+    """Export the steps of one session (or, with ``session_id=None``, of all) to ``out``.
+
+    The CSV is written to a private temporary file beside ``out`` and renamed
+    over it only when complete: a failed export leaves no half file and keeps
+    an older CSV of that name.
+    """
+    out_path = check_writable_path(out, "CSV file")
+    refuse_same_file(out_path, [recording], "CSV file")
     with Recording(recording) as rec:
+        if rec.damage is not None and not salvage:
+            raise InputError(f"recording {str(recording)!r} is damaged: {rec.damage}; "
+                             "export --salvage writes the rows that can be read")
         sessions = rec.sessions()
         if session_id is not None:
             sessions = [rec.session(session_id)]
         ids = tuple(s.id for s in sessions)
         cols = [c for c, _, _ in STEP_COLUMNS if c != "backbone_mm"]
         select = ["session_id", *cols] + (["backbone_mm"] if backbone else [])
-        placeholders = ", ".join("?" * len(ids)) or "NULL"
-        cur = rec.execute(  # streamed below with fetchmany
-            f"SELECT {', '.join(select)} FROM steps WHERE session_id IN ({placeholders})"
-            " ORDER BY session_id, seq", ids)
-        nodes = None
+        nodes = 0
         if backbone:
-            first = rec.execute(
+            placeholders = ", ".join("?" * len(ids)) or "NULL"
+            first = rec.query(
                 f"SELECT backbone_mm FROM steps WHERE session_id IN ({placeholders})"
-                " AND backbone_mm IS NOT NULL LIMIT 1", ids).fetchone()
-            nodes = 0 if first is None else len(first[0]) // 12  # 3 float32 per node
+                " AND backbone_mm IS NOT NULL LIMIT 1", ids)
+            nodes = len(first[0][0]) // 12 if first and isinstance(first[0][0], bytes) else 0
         header = ["session_id", *cols]
-        if backbone:
-            header += [f"bb{k}_{ax}_mm" for k in range(nodes or 0) for ax in "xyz"]
+        header += [f"bb{k}_{ax}_mm" for k in range(nodes) for ax in "xyz"]
         rows = 0
+        unreadable = 0
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{out_path.name}.", suffix=".part",
+                                        dir=out_path.parent if str(out_path.parent) else ".")
         try:
-            with out_path.open("w", newline="", encoding="utf-8") as fh:
+            with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
                 writer = csv.writer(fh)
                 writer.writerow(header)
-                while True:
-                    batch = cur.fetchmany(2000)
-                    if not batch:
-                        break
-                    for row in batch:
-                        fields = [_fmt(v) for v in row[: len(cols) + 1]]
-                        if backbone:
-                            blob = row[-1]
-                            if blob is None or len(blob) != 12 * nodes:
-                                fields += [""] * (3 * nodes)
-                            else:
-                                fields += [f"{v:.4f}" for v in np.frombuffer(blob, "<f4")]
-                        writer.writerow(fields)
-                    rows += len(batch)
+                for sid in ids:
+                    batches = (_salvaged(rec, sid, select) if salvage
+                               else _streamed(rec, sid, select))
+                    for batch, lost in batches:
+                        unreadable += lost
+                        for row in batch:
+                            writer.writerow(_csv_fields(row, len(cols), backbone, nodes))
+                        rows += len(batch)
+            os.chmod(tmp_name, PRIVATE)
+            os.replace(tmp_name, out_path)
         except OSError as exc:
             raise InputError(f"cannot write {str(out_path)!r}: {exc.strerror}") from None
-        except sqlite3.Error as exc:
-            raise InputError(f"cannot read {str(recording)!r}: {exc}") from None
-    return ExportResult(out_path, rows, ids, tuple(header))
+        finally:
+            if os.path.exists(tmp_name):
+                os.unlink(tmp_name)
+        damage = rec.damage
+    if unreadable and damage is None:
+        damage = f"{unreadable} step(s) are on pages SQLite cannot read"
+    return ExportResult(out_path, rows, ids, tuple(header), unreadable,
+                        damage if salvage else None)
+
+
+def _csv_fields(row: tuple, ncols: int, backbone: bool, nodes: int) -> list[str]:
+    fields = [_fmt(v) for v in row[: ncols + 1]]
+    if backbone:
+        blob = row[-1]
+        if not isinstance(blob, bytes) or len(blob) != 12 * nodes:
+            fields += [""] * (3 * nodes)
+        else:
+            fields += [f"{v:.4f}" for v in np.frombuffer(blob, "<f4")]
+    return fields
+
+
+_CHUNK = 2000
+
+
+def _streamed(rec: Recording, sid: int, select: list[str]):
+    """The steps of session ``sid`` in chunks of rows; a damaged page raises InputError."""
+    start = 0
+    while True:
+        batch = rec.query(f"SELECT {', '.join(select)} FROM steps WHERE session_id = ?"
+                          " AND seq >= ? ORDER BY seq LIMIT ?", (sid, start, _CHUNK))
+        if not batch:
+            return
+        yield batch, 0
+        start = int(batch[-1][1]) + 1
+
+
+def _salvaged(rec: Recording, sid: int, select: list[str]):
+    """Like :func:`_streamed`, but a range SQLite cannot read is split until what can be
+    read is read; yields ``(rows, seq numbers that could not be read)``."""
+    try:
+        lo, hi = rec.query("SELECT MIN(seq), MAX(seq) FROM steps WHERE session_id = ?",
+                           (sid,))[0]
+    except InputError:
+        return  # not even the range can be read: nothing of this session is recoverable
+    if lo is None:
+        return
+    sql = (f"SELECT {', '.join(select)} FROM steps WHERE session_id = ? AND seq >= ?"
+           " AND seq < ? ORDER BY seq")
+    todo = [(int(lo), int(hi) + 1)]
+    while todo:
+        a, b = todo.pop(0)
+        try:
+            rows = rec.query(sql, (sid, a, b))
+        except InputError:
+            if b - a == 1:
+                yield [], 1
+            else:
+                mid = (a + b) // 2
+                todo[:0] = [(a, mid), (mid, b)]
+            continue
+        yield rows, 0

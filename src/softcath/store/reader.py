@@ -4,6 +4,12 @@ The reader converts the file's units (mm, kPa; :mod:`softcath.store.schema`)
 back to SI, so that a replayed step looks to the rest of softcath like the
 control loop's own ``StepRecord``: :meth:`StepTable.frame` returns a
 :class:`StepFrame` with the same fields.
+
+A reader never writes to the file (:func:`softcath.store.database.open_for_reading`):
+recordings on a read-only mount or of another user read as well as one's own. A
+damaged file raises :class:`~softcath.errors.InputError` naming the file and what
+is wrong (never a bare ``sqlite3`` error); :attr:`Recording.damage` says when
+part of what was written cannot be read (a damaged write-ahead log).
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .recorder import open_database
+from .database import open_for_reading
 from .schema import STEP_COLUMNS
 
 __all__ = ["Recording", "SessionInfo", "StepTable", "StepFrame", "EventRow"]
@@ -142,21 +148,36 @@ class Recording:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self._conn: sqlite3.Connection = open_database(self.path, create=False)
-        tables = {r[0] for r in self._conn.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table'")}
-        missing = {"sessions", "steps", "events"} - tables
-        if missing:
-            self._conn.close()
-            raise InputError(f"{str(self.path)!r} is not a softcath recording "
-                             f"(missing tables: {', '.join(sorted(missing))})")
+        self._rc = open_for_reading(self.path)
+        self._conn: sqlite3.Connection = self._rc.conn
+        #: Why some written steps cannot be read (a damaged write-ahead log), or None.
+        self.damage: str | None = self._rc.damage
 
     def close(self) -> None:
-        self._conn.close()
+        self._rc.close()
 
     def execute(self, sql: str, params=()) -> sqlite3.Cursor:
-        """Run a raw query on the file (the tables are in :mod:`softcath.store.schema`)."""
-        return self._conn.execute(sql, params)
+        """Run a raw, read-only query on the file (tables: :mod:`softcath.store.schema`)."""
+        try:
+            return self._conn.execute(sql, params)
+        except sqlite3.DatabaseError as exc:
+            raise self._damaged(exc) from None
+
+    def _damaged(self, exc: BaseException) -> InputError:
+        return InputError(f"recording {str(self.path)!r} is damaged: {exc}")
+
+    def query(self, sql: str, params=()) -> list[tuple]:
+        """Every row of a read-only query; a damaged file raises :class:`InputError`."""
+        try:
+            return self._conn.execute(sql, params).fetchall()
+        except sqlite3.DatabaseError as exc:
+            raise self._damaged(exc) from None
+
+    def _one(self, sql: str, params=()) -> tuple | None:
+        try:
+            return self._conn.execute(sql, params).fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise self._damaged(exc) from None
 
     def __enter__(self) -> Recording:
         return self
@@ -167,11 +188,11 @@ class Recording:
     # ------------------------------------------------------------------ sessions
     def sessions(self) -> list[SessionInfo]:
         """Every session in the file, oldest first, with its step count."""
-        rows = self._conn.execute(
+        rows = self.query(
             "SELECT s.id, s.started_utc, s.backend, s.rate_hz, s.design_json, s.note,"
             " COUNT(t.seq), MIN(t.time_s), MAX(t.time_s)"
             " FROM sessions s LEFT JOIN steps t ON t.session_id = s.id"
-            " GROUP BY s.id ORDER BY s.id").fetchall()
+            " GROUP BY s.id ORDER BY s.id")
         out = []
         for sid, started, backend, rate, design_json, note, n, t0, t1 in rows:
             design = None
@@ -182,8 +203,15 @@ class Recording:
                     design = design_from_dict(json.loads(design_json))
                 except (InputError, ValueError):
                     design = None  # a design this softcath cannot read; steps still replay
-            out.append(SessionInfo(int(sid), started, backend, rate, design, note or "",
-                                   int(n), t0, t1))
+            try:
+                out.append(SessionInfo(int(sid), str(started), str(backend),
+                                       None if rate is None else float(rate), design,
+                                       str(note or ""), int(n),
+                                       None if t0 is None else float(t0),
+                                       None if t1 is None else float(t1)))
+            except (TypeError, ValueError) as exc:
+                raise InputError(f"recording {str(self.path)!r} has a bad session row "
+                                 f"(id {sid!r}): {exc}") from None
         return out
 
     def session(self, session_id: int | None = None) -> SessionInfo:
@@ -202,14 +230,13 @@ class Recording:
     def _resolve(self, session_id: int | None) -> int:
         """The id of session ``session_id`` (checked), or of the latest; cheap on big files."""
         if session_id is None:
-            row = self._conn.execute("SELECT MAX(id) FROM sessions").fetchone()
+            row = self._one("SELECT MAX(id) FROM sessions")
             if row[0] is None:
                 raise InputError(f"recording {str(self.path)!r} holds no session")
             return int(row[0])
         if isinstance(session_id, bool) or not isinstance(session_id, (int, np.integer)):
             raise InputError(f"session must be a whole number, got {session_id!r}")
-        row = self._conn.execute("SELECT id FROM sessions WHERE id = ?",
-                                 (int(session_id),)).fetchone()
+        row = self._one("SELECT id FROM sessions WHERE id = ?", (int(session_id),))
         if row is None:
             return self.session(int(session_id)).id  # raises, listing the sessions there are
         return int(row[0])
@@ -217,9 +244,9 @@ class Recording:
     def count(self, session_id: int | None = None) -> int:
         """Number of steps (of one session, or of all)."""
         if session_id is None:
-            return int(self._conn.execute("SELECT COUNT(*) FROM steps").fetchone()[0])
-        return int(self._conn.execute("SELECT COUNT(*) FROM steps WHERE session_id = ?",
-                                      (session_id,)).fetchone()[0])
+            return int(self._one("SELECT COUNT(*) FROM steps")[0])
+        return int(self._one("SELECT COUNT(*) FROM steps WHERE session_id = ?",
+                                      (session_id,))[0])
 
     # ------------------------------------------------------------------ steps
     def steps(self, session_id: int | None = None, *, start: int = 0, stop: int | None = None,
@@ -232,14 +259,14 @@ class Recording:
         if stop is not None:
             sql += " AND seq < ?"
             params.append(int(stop))
-        rows = self._conn.execute(sql + " ORDER BY seq", params).fetchall()
+        rows = self.query(sql + " ORDER BY seq", params)
         return self._table(sid, rows, backbone)
 
     def index(self, session_id: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(seq, time_s)`` of every step of a session: enough to seek in a replay."""
         sid = self._resolve(session_id)
-        rows = self._conn.execute("SELECT seq, time_s FROM steps WHERE session_id = ?"
-                                  " ORDER BY seq", (sid,)).fetchall()
+        rows = self.query("SELECT seq, time_s FROM steps WHERE session_id = ?"
+                                  " ORDER BY seq", (sid,))
         seq = np.array([r[0] for r in rows], dtype=int)
         t = np.array([r[1] for r in rows], dtype=float)
         return seq, t
@@ -259,51 +286,63 @@ class Recording:
         while True:
             table = self.steps(sid, start=start, stop=start + chunk, backbone=backbone)
             if len(table) == 0:
-                last = self._conn.execute("SELECT MAX(seq) FROM steps WHERE session_id = ?",
-                                          (sid,)).fetchone()[0]
+                last = self._one("SELECT MAX(seq) FROM steps WHERE session_id = ?",
+                                          (sid,))[0]
                 if last is None or start > last:
                     return
             else:
                 yield table
             start += chunk
 
-    @staticmethod
-    def _table(sid: int, rows: list[tuple], backbone: bool) -> StepTable:
-        ix = {c: i for i, c in enumerate(_COLS)}
-        n = len(rows)
-
-        def f(*names: str) -> np.ndarray:
-            arr = np.column_stack([_floats(rows, ix[c]) for c in names]) if n else \
-                np.zeros((0, len(names)))
-            return arr
-
-        mm, kpa = 1e-3, 1e3
-        sector = np.array([-1 if r[ix["sector"]] is None else r[ix["sector"]] for r in rows],
-                          dtype=int)
-        return StepTable(
-            session_id=sid,
-            seq=np.array([r[ix["seq"]] for r in rows], dtype=int),
-            time_s=_floats(rows, ix["time_s"]),
-            stick=f("stick_x", "stick_y"),
-            target_m=f("target_x_mm", "target_y_mm") * mm,
-            reached_m=f("reached_x_mm", "reached_y_mm") * mm,
-            clamped=np.array([bool(r[ix["clamped"]]) for r in rows], dtype=bool),
-            sector=sector,
-            setpoints_pa=f("set_r_kpa", "set_g_kpa", "set_b_kpa") * kpa,
-            measured_pa=f("meas_r_kpa", "meas_g_kpa", "meas_b_kpa") * kpa,
-            tip_m=f("tip_x_mm", "tip_y_mm", "tip_z_mm") * mm,
-            predicted_tip_m=f("pred_x_mm", "pred_y_mm", "pred_z_mm") * mm,
-            estop=np.array([bool(r[ix["estop"]]) for r in rows], dtype=bool),
-            link_ok=np.array([bool(r[ix["link_ok"]]) for r in rows], dtype=bool),
-            flags=tuple(r[ix["flags"]] or "" for r in rows),
-            backbone_m=[_decode_backbone(r[ix["backbone_mm"]]) if backbone else None
-                        for r in rows],
-        )
+    def _table(self, sid: int, rows: list[tuple], backbone: bool) -> StepTable:
+        try:
+            return _step_table(sid, rows, backbone)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"recording {str(self.path)!r}, session {sid}: a step holds a bad "
+                             f"value ({exc})") from None
 
     def events(self, session_id: int | None = None) -> list[EventRow]:
         """Events of a session (the latest by default), in time order."""
         sid = self._resolve(session_id)
-        rows = self._conn.execute(
+        rows = self.query(
             "SELECT session_id, time_s, kind, detail FROM events WHERE session_id = ?"
-            " ORDER BY time_s, id", (sid,)).fetchall()
-        return [EventRow(int(a), float(b), c, d) for a, b, c, d in rows]
+            " ORDER BY time_s, id", (sid,))
+        try:
+            return [EventRow(int(a), float(b), str(c), str(d)) for a, b, c, d in rows]
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"recording {str(self.path)!r}, session {sid}: an event holds a "
+                             f"bad value ({exc})") from None
+
+
+def _step_table(sid: int, rows: list[tuple], backbone: bool) -> StepTable:
+    """Rows of ``steps`` (file units) as a :class:`StepTable` (SI)."""
+    ix = {c: i for i, c in enumerate(_COLS)}
+    n = len(rows)
+
+    def f(*names: str) -> np.ndarray:
+        arr = np.column_stack([_floats(rows, ix[c]) for c in names]) if n else \
+            np.zeros((0, len(names)))
+        return arr
+
+    mm, kpa = 1e-3, 1e3
+    sector = np.array([-1 if r[ix["sector"]] is None else r[ix["sector"]] for r in rows],
+                      dtype=int)
+    return StepTable(
+        session_id=sid,
+        seq=np.array([r[ix["seq"]] for r in rows], dtype=int),
+        time_s=_floats(rows, ix["time_s"]),
+        stick=f("stick_x", "stick_y"),
+        target_m=f("target_x_mm", "target_y_mm") * mm,
+        reached_m=f("reached_x_mm", "reached_y_mm") * mm,
+        clamped=np.array([bool(r[ix["clamped"]]) for r in rows], dtype=bool),
+        sector=sector,
+        setpoints_pa=f("set_r_kpa", "set_g_kpa", "set_b_kpa") * kpa,
+        measured_pa=f("meas_r_kpa", "meas_g_kpa", "meas_b_kpa") * kpa,
+        tip_m=f("tip_x_mm", "tip_y_mm", "tip_z_mm") * mm,
+        predicted_tip_m=f("pred_x_mm", "pred_y_mm", "pred_z_mm") * mm,
+        estop=np.array([bool(r[ix["estop"]]) for r in rows], dtype=bool),
+        link_ok=np.array([bool(r[ix["link_ok"]]) for r in rows], dtype=bool),
+        flags=tuple(str(r[ix["flags"]] or "") for r in rows),
+        backbone_m=[_decode_backbone(r[ix["backbone_mm"]]) if backbone else None
+                    for r in rows],
+    )
