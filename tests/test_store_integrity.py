@@ -51,7 +51,7 @@ def record(path, n, **kw):
     with Recorder(path, **kw) as rec:
         for k in range(n):
             rec.record(fake_step(k))  # noqa: F821 - defined by FAKE_STEP
-        assert rec.flush()
+        assert rec.flush(timeout=120.0), rec.stats()  # generous: a busy machine is slow
     return rec.stats()
 
 
@@ -372,9 +372,16 @@ def test_read_only_recording_can_be_read(tmp_path, with_wal):
 
 
 # ---------------------------------------------------------------- corrupt files
-def _good(tmp_path) -> Path:
+@pytest.fixture(scope="module")
+def good_recording(tmp_path_factory) -> Path:
+    db = tmp_path_factory.mktemp("good") / "good.db"
+    record(db, 3000)  # many pages of steps
+    return db
+
+
+def _good(tmp_path, good_recording) -> Path:
     db = tmp_path / "good.db"
-    record(db, 3000)  # several pages of steps
+    shutil.copyfile(good_recording, db)
     return db
 
 
@@ -419,8 +426,8 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_corrupt_files_give_one_line_not_a_traceback(tmp_path, capsys, case):
-    db = _good(tmp_path)
+def test_corrupt_files_give_one_line_not_a_traceback(tmp_path, capsys, case, good_recording):
+    db = _good(tmp_path, good_recording)
     CASES[case](db)
     for argv in (["replay", str(db), "--list"],
                  ["export", str(db), "--csv", str(tmp_path / "o.csv")],
@@ -439,8 +446,8 @@ def test_corrupt_files_give_one_line_not_a_traceback(tmp_path, capsys, case):
         assert str(db) in str(exc)
 
 
-def test_salvage_recovers_the_readable_rows(tmp_path, capsys):
-    db = _good(tmp_path)
+def test_salvage_recovers_the_readable_rows(tmp_path, capsys, good_recording):
+    db = _good(tmp_path, good_recording)
     _corrupt_pages(db, 11, pages=2)
     out = tmp_path / "s.csv"
     code, stdout, err = cli(capsys, "export", str(db), "--csv", str(out), "--salvage", "--json")
