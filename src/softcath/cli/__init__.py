@@ -25,6 +25,7 @@ COMMAND_MODULES = [
     "softcath.cli.mpam_cmd",
     "softcath.cli.kinematics_cmd",
     "softcath.cli.inverse_cmd",
+    "softcath.cli.servo_cmd",
     "softcath.cli.hil_cmd",
     "softcath.cli.app_cmd",
     "softcath.cli.vision_cmd",

@@ -46,6 +46,14 @@ def register(sub) -> None:
                    help="circle centre, mm (default 0 0)")
     p.add_argument("--radius-mm", type=float, default=None,
                    help="circle radius, mm (default: 80%% of the hexagon's inradius)")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="follow the path on a simulated mismatched device, closed loop on its "
+                        "camera, against open loop (softcath servo's device flags)")
+    p.add_argument("--speed-mm-s", type=float, default=5.0,
+                   help="with --closed-loop: speed along the path, mm/s (default 5)")
+    from .servo_cmd import add_device_args
+
+    add_device_args(p)
     p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="also draw the path and the pressures (matplotlib)")
 
@@ -194,6 +202,10 @@ def _trace(args) -> Output:
                 raise InputError(f"--radius-mm = {args.radius_mm} mm must be > 0 mm")
             radius = args.radius_mm * 1e-3
         targets = tj.circle_targets(center, radius, n)
+    if args.closed_loop:
+        from .servo_cmd import closed_loop_trace
+
+        return closed_loop_trace(args, solver.design, targets, args.shape)
     tr = tj.trace(solver, targets, method, args.shape)
     res = tr.result
     points = []

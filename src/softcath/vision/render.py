@@ -65,6 +65,9 @@ class Scene:
     light_dir: tuple[float, float, float] = (-0.3, -1.0, 1.2)
     gain: float = 1.0
     marker: bool = True
+    #: draw the tube; off for a camera looking out along the hollow axis from the base
+    #: (the endoscope's view, :mod:`softcath.sim.device`), which sees only the tip mark
+    tube: bool = True
 
     def __post_init__(self) -> None:
         for name in ("tube_radius", "marker_radius"):
@@ -162,13 +165,13 @@ def _primitives(backbone: np.ndarray, scene: Scene):
     prims = []
     r = scene.tube_radius
     pts = backbone
-    for i in range(len(pts) - 1):
+    for i in range(len(pts) - 1 if scene.tube else 0):
         a, b = pts[i], pts[i + 1]
         if np.linalg.norm(b - a) < 1e-12:
             continue
         prims.append(("cyl", (a, b, r), _TUBE, (0.5 * (a + b),
                                                  float(np.hypot(np.linalg.norm(b - a) / 2, r)))))
-    for p in pts[1:]:
+    for p in pts[1:] if scene.tube else ():
         prims.append(("sph", (p, r), _TUBE, (p, r)))
     if scene.marker:
         prims.append(("sph", (pts[-1], scene.marker_radius), _MARKER,
@@ -361,6 +364,8 @@ def render_view(camera: Camera, backbone, scene: Scene | None = None, *,
     ss = int(supersample)
     img = _background(camera, scene)
     prims = _primitives(pts, scene)
+    if not prims:
+        return _to_bgr8(img, scene.gain)  # nothing to draw (no tube, the mark hidden)
     boxes = np.array([_bbox(camera, c, rho) for *_, (c, rho) in prims])
     u0, v0 = boxes[:, 0].min(), boxes[:, 1].min()
     u1, v1 = boxes[:, 2].max(), boxes[:, 3].max()

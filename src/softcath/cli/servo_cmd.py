@@ -1,0 +1,170 @@
+"""``softcath servo``: closed-loop tip control on a simulated, mismatched device.
+
+Also the closed-loop half of ``softcath trace line|circle --closed-loop``
+(:func:`closed_loop_trace`, called from :mod:`softcath.cli.inverse_cmd`).
+docs/closed-loop.md explains the device, the tracker and the controller.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from ..errors import InputError
+from ._common import Output, add_command, format_table, load_design_arg
+
+__all__ = ["register", "add_device_args", "closed_loop_trace"]
+
+
+def add_device_args(p) -> None:
+    """The flags that describe the simulated device and the controller's options."""
+    p.add_argument("--mismatch", type=float, default=15.0, metavar="PCT",
+                   help="the device's uncertain parameters drawn within +-PCT %% of the design, "
+                        "muscle angles within +-PCT/3 deg (default 15)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the draw and the noise "
+                   "(default 0)")
+    p.add_argument("--device-design", metavar="FILE", default=None,
+                   help="the device's own design TOML instead of a drawn mismatch")
+    p.add_argument("--camera", choices=["endoscope", "stereo"], default="endoscope",
+                   help="what measures the tip (default: the endoscope's own camera)")
+    p.add_argument("--pneumatics", choices=["plant", "lag"], default="plant",
+                   help="plant: the firmware in simavr on the pneumatic plant model "
+                        "(needs make -C firmware); lag: a 50 ms first-order lag (default plant)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="camera frames a second, 30-60 (default 60; stereo 30)")
+    p.add_argument("--noise", type=float, default=5.0, metavar="LEVELS",
+                   help="image noise, sigma in 8-bit levels (default 5)")
+    p.add_argument("--blur-px", type=float, default=1.0, help="image blur, sigma in px "
+                   "(default 1)")
+    p.add_argument("--correction", choices=["none", "rls"], default="none",
+                   help="online model correction (default none)")
+
+
+def _devices(args, design):
+    """(device design, mismatch summary, factory of fresh devices)."""
+    from ..design import load_design
+    from ..sim import SimulatedDevice, draw_mismatch
+
+    if args.device_design is not None:
+        device_design = load_design(args.device_design)
+        info = {"device_design": args.device_design}
+    else:
+        m = draw_mismatch(design, args.mismatch, args.seed)
+        device_design = m.design
+        info = m.summary()
+    fps = args.fps if args.fps is not None else (30.0 if args.camera == "stereo" else 60.0)
+
+    def make():
+        return SimulatedDevice(device_design, pneumatics=args.pneumatics, camera=args.camera,
+                               fps=fps, noise_sigma=args.noise, blur_sigma_px=args.blur_px,
+                               seed=args.seed)
+
+    info.update({"camera": args.camera, "pneumatics": args.pneumatics, "fps": fps,
+                 "noise_levels": args.noise, "blur_px": args.blur_px})
+    return device_design, info, make
+
+
+def _settings(args):
+    from ..control.servo import ServoSettings
+
+    return ServoSettings(correction=args.correction)
+
+
+def register(sub) -> None:
+    p = add_command(sub, "servo", _servo,
+                    "closed-loop tip control: step a simulated mismatched device to a target, "
+                    "seen by its camera; compares with open loop")
+    p.add_argument("--target-mm", nargs=2, type=float, required=True, metavar=("X", "Y"),
+                   help="front-view target, mm")
+    add_device_args(p)
+    p.add_argument("--duration-s", type=float, default=1.5,
+                   help="simulated time after the step, s (default 1.5)")
+    p.add_argument("--hide-ms", nargs=2, type=float, default=None, metavar=("START", "END"),
+                   help="hide the tip mark from the camera between these times, ms")
+    p.add_argument("--plot", metavar="FILE.png", default=None,
+                   help="write the response (front view, error and pressures against time)")
+
+
+def _servo(args) -> Output:
+    import numpy as np
+
+    from ..sim.closed_loop import servo_step
+
+    design = load_design_arg(args)
+    target = np.array(args.target_mm, float)
+    if not np.all(np.isfinite(target)):
+        raise InputError(f"--target-mm must be two finite numbers of mm, got {args.target_mm}")
+    if not (math.isfinite(args.duration_s) and 0.3 <= args.duration_s <= 60):
+        raise InputError(f"--duration-s = {args.duration_s} s is out of range; allowed "
+                         "[0.3, 60] s")
+    hide = None
+    if args.hide_ms is not None:
+        a, b = args.hide_ms
+        if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b):
+            raise InputError(f"--hide-ms START END must satisfy 0 <= START < END ms, got "
+                             f"{a:g} {b:g}")
+        hide = (a / 1e3, b / 1e3)
+    _, info, make = _devices(args, design)
+    with make() as dev:
+        res = servo_step(design, dev, target * 1e-3, settings=_settings(args),
+                         duration_s=0.1 + args.duration_s, hide=hide)
+    data = res.summary()
+    data["device"] = info
+    data["modes"] = sorted(set(res.record.mode))
+    rows = [
+        ("target (mm)", f"{target[0]:.3f}, {target[1]:.3f}"
+         + ("" if res.reachable else "  (outside the device's workspace)")),
+        ("open-loop error (mm)", f"{data['open_loop_error_mm']:.3f} "
+                                 f"({data['open_loop_angle_deg']:.2f} deg)"),
+        ("closed-loop error, steady state (mm)", f"{data['closed_loop_error_mm']:.3f}"),
+        ("settling to 2 % (ms)", "never" if data["settling_ms"] is None
+         else f"{data['settling_ms']:.0f}"),
+        ("overshoot (mm)", f"{data['overshoot_mm']:.3f}"),
+        ("pressures R, G, B (kPa)", ", ".join(f"{p:.1f}" for p in data["pressures_kpa"])),
+        ("tracking lost (frames)", data["tracking_lost_frames"]),
+        ("tracker (ms a frame, median)", f"{data['track_ms_per_frame']:.2f}"),
+        ("device", f"{info.get('mismatch_pct', 'file')} % mismatch, seed {args.seed}, "
+                   f"{info['camera']}, {info['pneumatics']}, {info['fps']:g} fps"),
+    ]
+    if "hold" in data["modes"] or "open_loop_fallback" in data["modes"]:
+        rows.append(("tracking lost", "pressures held, open loop while the mark was hidden"))
+    text = format_table(rows)
+    if args.plot:
+        from ..sim.plot import plot_step
+
+        plot_step(res, args.plot)
+        data["plot"] = args.plot
+        text += f"\nplot written to {args.plot}"
+    return Output(data, text)
+
+
+def closed_loop_trace(args, design, targets, shape: str) -> Output:
+    """``softcath trace line|circle --closed-loop``: the path followed on a simulated device."""
+    from ..sim.closed_loop import servo_path
+
+    speed = args.speed_mm_s
+    if not (math.isfinite(speed) and 0 < speed <= 100):
+        raise InputError(f"--speed-mm-s = {speed} mm/s is out of range; allowed (0, 100]")
+    _, info, make = _devices(args, design)
+    if not args.json:
+        sys.stderr.write(f"following the {shape} at {speed:g} mm/s, closed loop then open "
+                         "loop...\n")
+    res = servo_path(design, make, targets, shape, speed_m_s=speed * 1e-3,
+                     closed=shape == "circle", settings=_settings(args))
+    data = res.summary()
+    data["device"] = info
+    text = format_table([
+        ("path", f"{shape}, {speed:g} mm/s, {data['frames']} frames"),
+        ("closed-loop RMS error (mm)", f"{data['rms_error_mm']:.3f} "
+                                       f"(largest {data['max_error_mm']:.3f})"),
+        ("open-loop RMS error (mm)", f"{data['open_loop_rms_error_mm']:.3f} "
+                                     f"(largest {data['open_loop_max_error_mm']:.3f})"),
+        ("tracking lost (frames)", data["tracking_lost_frames"]),
+    ])
+    if args.plot:
+        from ..sim.plot import plot_path
+
+        plot_path(res, args.plot)
+        data["plot"] = args.plot
+        text += f"\nplot written to {args.plot}"
+    return Output(data, text)

@@ -1,0 +1,358 @@
+"""Closed-loop tip control: the model's inverse kinematics, corrected by what a camera sees.
+
+The paper's inverse kinematics is open loop (section 5.1): the model's
+pressures go to the valves and whatever the model gets wrong stays wrong -
+about 9 deg at the farthest reach on its prototype (section 5.3). Section 6
+names the remedy, "model-based control strategies". :class:`ServoController`
+is one:
+
+* **Feed-forward**: the model-based inverse kinematics of the *nominal*
+  design (:class:`softcath.inverse.IKSolver`) at the target, led by the
+  target's velocity times ``lead_s`` (the pneumatics' lag).
+* **Feedback**: the measured front-view error ``e = target - measured``
+  (each measurement compared with the target of the moment its frame was
+  exposed) moves the *aim point* of the inverse kinematics:
+  ``aim = target + b + kp e`` with the integral ``b += ki e dt``. The inverse
+  kinematics turns the aim into pressures, so a correction ``da`` costs
+  ``dp = J^-1 da``, J the model's Jacobian (front-view mm per kPa of the
+  sector's two pressures, :meth:`ServoController.jacobian_mm_per_kpa`) - the
+  inverse kinematics is that Jacobian's large-signal form, and it also keeps
+  the sector switches and the minimum working pressure (section 5.1) right.
+* **Bounds and anti-windup**: the inverse kinematics keeps every pressure
+  within [first working pressure, design maximum] and moves an aim outside
+  the model's workspace onto its boundary (Fig. 25); the integral is then
+  pulled back so that target + integral sits on that boundary, so a
+  target the device cannot reach converges to the clamped point and a later
+  reachable target is not delayed by a wound-up integral. Pressures are
+  clipped to [0, ``design.max_pressure``] (827 kPa) once more at the end.
+* **Rate limit**: no set-point moves faster than ``max_rate_kpa_per_s``; the
+  integral stands still on a frame whose step was limited.
+* **Lost tracking**: a frame without a measurement leaves everything as it
+  was; after more than ``lost_frames`` in a row the controller holds the last
+  pressures it sent while it still saw the tip (``mode == "hold"``), and if
+  the target moves meanwhile it follows it open loop on the feed-forward
+  alone (``"open_loop_fallback"``). Both are flagged ``tracking_lost``. The
+  integral is kept and used again when the tip is seen again.
+* **Online model correction** (``correction="rls"``, optional): recursive
+  least squares (forgetting factor ``rls_forgetting``) of an affine map from
+  the model's front-view tip to the measured one, ``y = M y_model + c``,
+  started at the identity (the design), refitted on every measurement. The
+  feed-forward then inverts the corrected model: it aims where the model
+  must point for the device to land on the target, so the integral has
+  less to do when the target moves.
+
+All in SI (m, Pa, s); the settings read in the units their names carry.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..design import EndEffectorDesign
+from ..errors import InputError, check_choice, check_finite, check_range
+
+__all__ = ["ServoSettings", "ServoCommand", "ServoController", "SERVO_MODES", "CORRECTIONS"]
+
+#: What the controller is doing (:attr:`ServoCommand.mode`).
+SERVO_MODES = ("closed_loop", "open_loop", "hold", "open_loop_fallback")
+#: Online model corrections.
+CORRECTIONS = ("none", "rls")
+
+
+@dataclass(frozen=True)
+class ServoSettings:
+    """Gains and limits of :class:`ServoController`."""
+
+    #: share of the measured error added to the aim at once (1)
+    kp: float = 0.3
+    #: integral gain, 1/s (the error's share added per second)
+    ki_per_s: float = 10.0
+    #: the fastest a set-point may move, kPa/s (0 -> 827 kPa in about 0.2 s)
+    max_rate_kpa_per_s: float = 4000.0
+    #: frames without a measurement before the controller holds and falls back
+    lost_frames: int = 3
+    #: the target is led by its velocity times this (the pneumatics' lag), s
+    lead_s: float = 0.05
+    #: targets moving faster than this are steps, not paths: no lead, m/s
+    max_lead_speed_m_s: float = 0.05
+    #: a target this close to the axis is rest: every muscle vented (as the
+    #: thumb-stick's dead zone, section 5.2), the integral left alone, m
+    rest_radius_m: float = 0.2e-3
+    #: "none" or "rls" (module docstring)
+    correction: str = "none"
+    #: RLS forgetting factor per measurement
+    rls_forgetting: float = 0.995
+
+    def __post_init__(self) -> None:
+        check_range("kp", self.kp, "", 0.0, 2.0)
+        check_range("ki_per_s", self.ki_per_s, "1/s", 0.0, 200.0)
+        check_range("max_rate_kpa_per_s", self.max_rate_kpa_per_s, "kPa/s", 0.0, 1e6,
+                    low_open=True)
+        if not (isinstance(self.lost_frames, int) and 0 <= self.lost_frames <= 1000):
+            raise InputError(f"lost_frames = {self.lost_frames!r} must be a whole number "
+                             "in [0, 1000]")
+        check_range("lead_s", self.lead_s, "s", 0.0, 1.0)
+        check_range("max_lead_speed_m_s", self.max_lead_speed_m_s, "m/s", 0.0, 10.0)
+        check_range("rest_radius_m", self.rest_radius_m, "m", 0.0, 5e-3)
+        check_choice("correction", self.correction, CORRECTIONS)
+        check_range("rls_forgetting", self.rls_forgetting, "", 0.9, 1.0)
+
+    def replace(self, **changes) -> ServoSettings:
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class ServoCommand:
+    """One update's answer.
+
+    Attributes:
+        time_s: when it was computed.
+        target_m: the target (x, y), m, front view.
+        aim_m: where the inverse kinematics was asked to point (x, y), m.
+        reached_m: the aim as the model's workspace allows it (the clamped point).
+        pressures_pa: the set-points (R, G, B), Pa, within [0, max_pressure].
+        mode: one of :data:`SERVO_MODES`.
+        measured_m: the measurement used (x, y), m, or None.
+        error_m: target minus measurement (x, y), m, or None.
+        clamped: the aim was outside the model's workspace (anti-windup acted).
+        rate_limited: a set-point step was cut by the rate limit.
+        lost_frames: frames in a row without a measurement.
+        flags: ``tracking_lost``, ``clamped``, ``rate_limited``, ``no_measurement``.
+    """
+
+    time_s: float
+    target_m: np.ndarray
+    aim_m: np.ndarray
+    reached_m: np.ndarray
+    pressures_pa: np.ndarray
+    mode: str
+    measured_m: np.ndarray | None
+    error_m: np.ndarray | None
+    clamped: bool
+    rate_limited: bool
+    lost_frames: int
+    flags: tuple = field(default_factory=tuple)
+
+
+class _AffineRLS:
+    """Recursive least squares of y = M x + c (x, y in the front view, m)."""
+
+    def __init__(self, forgetting: float) -> None:
+        self.lam = forgetting
+        self.theta = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])  # rows: M^T, then c
+        self.P = np.diag([1e2, 1e2, 1e-2])  # x in m ~ 1e-2, c ~ 1e-3: scaled priors
+        self.count = 0
+
+    def update(self, x: np.ndarray, y: np.ndarray) -> None:
+        phi = np.array([x[0], x[1], 1.0])
+        Pphi = self.P @ phi
+        gain = Pphi / (self.lam + phi @ Pphi)
+        self.theta += np.outer(gain, y - phi @ self.theta)
+        self.P = (self.P - np.outer(gain, Pphi)) / self.lam
+        self.count += 1
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return np.array([x[0], x[1], 1.0]) @ self.theta
+
+    def invert(self, y: np.ndarray) -> np.ndarray | None:
+        """The model point x that the map sends to y (None if the map is degenerate)."""
+        M = self.theta[:2].T
+        if abs(np.linalg.det(M)) < 0.25:  # a sane correction does not shrink a mm below 0.5 mm
+            return None
+        return np.linalg.solve(M, y - self.theta[2])
+
+
+class ServoController:
+    """Closed-loop front-view tip control on the nominal design (module docstring).
+
+    Args:
+        design: the nominal design (all the controller knows of the device).
+        settings: :class:`ServoSettings`.
+        solver: the inverse kinematics to use (default ``get_solver(design)``).
+        closed_loop: start closed loop (False: feed-forward only, for comparison).
+    """
+
+    def __init__(self, design: EndEffectorDesign, settings: ServoSettings | None = None, *,
+                 solver=None, closed_loop: bool = True) -> None:
+        if solver is None:
+            from ..inverse import get_solver
+
+            solver = get_solver(design)
+        self.design = design
+        self.solver = solver
+        self.settings = settings or ServoSettings()
+        self.closed_loop = bool(closed_loop)
+        self._rls = (_AffineRLS(self.settings.rls_forgetting)
+                     if self.settings.correction == "rls" else None)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to rest: target at the centre, all muscles vented, integral cleared."""
+        self.target = np.zeros(2)
+        self.integral = np.zeros(2)
+        self.pressures = np.zeros(3)
+        self.safe_pressures = np.zeros(3)
+        self.lost = 0
+        self._time: float | None = None
+        self._targets: deque = deque(maxlen=64)  # (time, target) for delayed measurements
+        self._target_at_loss: np.ndarray | None = None
+        self._velocity = np.zeros(2)
+
+    # ------------------------------------------------------------ inputs
+    def set_target(self, target_m, time_s: float | None = None) -> None:
+        """The front-view target (x, y), m."""
+        t = check_finite("target", target_m, "m").reshape(-1)
+        if t.shape != (2,):
+            raise InputError(f"a target is (x, y) in mm; got {t.size} numbers")
+        if time_s is not None and self._targets:
+            t_prev, x_prev = self._targets[-1]
+            if time_s > t_prev:
+                v = (t - x_prev) / (time_s - t_prev)
+                # a path is led by its velocity; a jump (a step, a click) is not a path
+                fast = np.linalg.norm(v) > self.settings.max_lead_speed_m_s
+                self._velocity = np.zeros(2) if fast else v
+        self.target = t.astype(float)
+        if time_s is not None:
+            self._targets.append((float(time_s), self.target.copy()))
+
+    def set_closed_loop(self, on: bool) -> None:
+        self.closed_loop = bool(on)
+
+    def target_at(self, time_s: float | None) -> np.ndarray:
+        """The target in force at ``time_s`` (for a measurement of a frame exposed then)."""
+        if time_s is None or not self._targets:
+            return self.target
+        best = self.target
+        for t, x in self._targets:
+            if t <= time_s + 1e-9:
+                best = x
+            else:
+                break
+        return best
+
+    # ------------------------------------------------------------ model
+    def _ik(self, aim: np.ndarray):
+        return self.solver.solve(aim, "model", predict="tables")
+
+    def height_at(self, xy) -> float:
+        """The model's tip height (m) at the front-view point ``xy`` (for the camera)."""
+        res = self._ik(np.asarray(xy, float))
+        return float(res.predicted_tip_m[2])
+
+    def model_xy(self, pressures_pa) -> np.ndarray:
+        """The model's front-view tip at the pressures (its pair tables where they cover
+        the pressures: at most two muscles on, each at least at its first working pressure;
+        the forward model itself elsewhere, as in a rate-limited change of sector)."""
+        p = np.asarray(pressures_pa, float)
+        surface = self.solver.surface
+        on = p > 0
+        if on.sum() <= 2 and np.all(p[on] >= surface.low_pa[on]):
+            return np.asarray(surface.tip_one(p))[:2]
+        return np.asarray(self.solver.forward.tips(p.reshape(1, 3)))[0, :2]
+
+    def jacobian_mm_per_kpa(self, pressures_pa) -> np.ndarray | None:
+        """d(front-view tip, mm) / d(pressure, kPa) of the model's two active muscles (2x2).
+
+        Columns follow the muscles in R, G, B order; None when fewer than two
+        muscles are on (one muscle moves the tip along its ray only).
+        """
+        p = np.asarray(pressures_pa, float)
+        on = np.flatnonzero(p > 0)
+        if on.size != 2:
+            return None
+        i, j = int(on[0]), int(on[1])
+        J = np.empty((2, 2))
+        for col, k in enumerate((i, j)):
+            h = 2e3
+            up, down = p.copy(), p.copy()
+            up[k] = min(p[k] + h, self.design.max_pressure)
+            down[k] = max(p[k] - h, 1.0)
+            J[:, col] = (self.model_xy(up) - self.model_xy(down)) / ((up[k] - down[k]) / 1e3)
+        return J * 1e3
+
+    # ------------------------------------------------------------ the update
+    def update(self, time_s: float, measured_m=None, measured_at_s: float | None = None
+               ) -> ServoCommand:
+        """One control step at ``time_s`` with the latest measurement (or None).
+
+        ``measured_at_s`` is when the measured frame was exposed (it is
+        compared with the target of that moment); default ``time_s``.
+        """
+        s = self.settings
+        dt = 0.0 if self._time is None else max(0.0, time_s - self._time)
+        self._time = time_s
+        flags = []
+        y = None
+        if measured_m is not None:
+            y = check_finite("measured tip", measured_m, "m").reshape(2)
+        err = None
+        if y is None:
+            self.lost += 1
+            flags.append("no_measurement")
+        else:
+            self.lost = 0
+            self._target_at_loss = None
+            err = self.target_at(measured_at_s if measured_at_s is not None else time_s) - y
+            if self._rls is not None:
+                self._rls.update(self.model_xy(self.pressures), y)
+        lost = self.lost > s.lost_frames
+        if lost and self._target_at_loss is None:
+            self._target_at_loss = self.target.copy()
+        lead = self.target + self._velocity * s.lead_s
+        if not self.closed_loop:
+            mode = "open_loop"
+        elif lost:
+            moved = np.linalg.norm(self.target - self._target_at_loss) > 1e-6
+            mode = "open_loop_fallback" if moved else "hold"
+            flags.append("tracking_lost")
+        else:
+            mode = "closed_loop"
+        integral_before = self.integral.copy()
+        if mode == "closed_loop" and err is not None:
+            self.integral = self.integral + s.ki_per_s * dt * err
+            aim = lead + self.integral + s.kp * err
+        elif mode == "closed_loop":
+            aim = lead + self.integral  # between measurements: the last correction
+        else:
+            aim = lead  # feed-forward alone
+        if self._rls is not None and mode == "closed_loop" and self._rls.count >= 8:
+            model_aim = self._rls.invert(aim)
+            if model_aim is not None:
+                aim = model_aim
+        at_rest = float(np.linalg.norm(self.target)) <= s.rest_radius_m
+        if at_rest:
+            self.integral = integral_before
+            wanted, reached, clamped = np.zeros(3), np.zeros(2), False
+            aim = self.target.copy()
+        elif mode == "hold":
+            wanted = self.safe_pressures.copy()
+            reached = aim
+            clamped = False
+        else:
+            res = self._ik(aim)
+            wanted = np.asarray(res.pressures_pa, float)
+            reached = np.asarray(res.reached_m, float)
+            clamped = bool(res.clamped)
+        if clamped and mode == "closed_loop":
+            # anti-windup: the integral may carry the aim to the workspace's boundary, not
+            # beyond (the proportional part is not state and is left out)
+            held = self._ik(lead + self.integral)
+            if held.clamped:
+                self.integral = np.asarray(held.reached_m, float) - lead
+            flags.append("clamped")
+        step_max = s.max_rate_kpa_per_s * 1e3 * dt  # the first update (dt = 0) holds
+        step = np.clip(wanted - self.pressures, -step_max, step_max)
+        rate_limited = bool(np.any(np.abs(wanted - self.pressures) > step_max + 1e-9))
+        if rate_limited:
+            flags.append("rate_limited")
+            if mode == "closed_loop" and not clamped:
+                self.integral = integral_before  # conditional integration
+        p = np.clip(self.pressures + step, 0.0, self.design.max_pressure)
+        self.pressures = p
+        if mode == "closed_loop" and err is not None:
+            self.safe_pressures = p.copy()
+        return ServoCommand(time_s, self.target.copy(), aim.copy(), reached.copy(), p.copy(),
+                            mode, y, err, clamped, rate_limited, self.lost, tuple(flags))
