@@ -16,7 +16,7 @@ design); the controller is given only the nominal design.
 * **Pneumatics**: ``"plant"`` is :class:`softcath.hardware.simavr.SimavrBackend`
   in lockstep, the real firmware's pressure controller on the valve and line
   model of :mod:`softcath.hardware.plant` (needs ``make -C firmware``);
-  ``"lag"`` is :class:`softcath.hardware.backend.FirstOrderBackend` (tau 50 ms)
+  ``"lag"`` is :class:`softcath.hardware.first_order.FirstOrderBackend` (tau 50 ms)
   on the simulated clock, for quick runs.
 * **Camera**: ``"endoscope"`` is one camera on the axis at the base looking
   along +z (:func:`endoscope_camera`), the paper's "front view" in which its
@@ -108,7 +108,7 @@ class _Lag:
     """FirstOrderBackend on the device's own clock."""
 
     def __init__(self, design: EndEffectorDesign, tau_s: float) -> None:
-        from ..hardware.backend import FirstOrderBackend
+        from ..hardware.first_order import FirstOrderBackend
 
         self.t = 0.0
         self.backend = FirstOrderBackend(design, tau_s, clock=lambda: self.t)
