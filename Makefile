@@ -34,7 +34,7 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip install --quiet -e '.[all,dev]'
 	touch $@
 
-# Firmware ELF and the simavr harness (later parts add their targets here).
+# Firmware ELF and the simavr harness (firmware/Makefile).
 build:
 	@if [ -f firmware/Makefile ]; then $(MAKE) -C firmware; fi
 

@@ -92,3 +92,13 @@ def test_repeated_muscle_refused(capsys):
     assert main(["fk", "--pressure-kpa", "R=100", "--pressure-kpa", "r=200"]) == 2
     err = capsys.readouterr().err
     assert "gives R twice (100 and 200 kPa)" in err
+
+
+def test_a_missing_command_module_fails_loudly(monkeypatch):
+    # A command group that cannot be imported is a broken install: softcath says so
+    # instead of quietly offering fewer commands.
+    import softcath.cli as cli
+
+    monkeypatch.setattr(cli, "COMMAND_MODULES", [*cli.COMMAND_MODULES, "softcath.cli.nope_cmd"])
+    with pytest.raises(ModuleNotFoundError, match="softcath.cli.nope_cmd"):
+        cli.build_parser()

@@ -17,6 +17,8 @@ __all__ = [
     "InputError",
     "ConvergenceError",
     "BackendError",
+    "ForwardUnavailable",
+    "CommandRefused",
     "check_finite",
     "check_range",
     "check_choice",
@@ -39,6 +41,18 @@ class ConvergenceError(SoftcathError, RuntimeError):
 
 class BackendError(SoftcathError, RuntimeError):
     """A pressure back-end (simulator, simavr, serial board) failed or was lost."""
+
+
+class ForwardUnavailable(SoftcathError, RuntimeError):
+    """softcath.kinematics is not installed or lacks what inverse kinematics needs."""
+
+
+class CommandRefused(SoftcathError):
+    """A command that a session does not take (for example, any command during a replay).
+
+    The web API answers it with HTTP 409: the request was well formed, the
+    session's state refuses it.
+    """
 
 
 def _fmt(value: float) -> str:

@@ -10,8 +10,9 @@ from ..extras import require
 
 require("web", what="softcath.app (the teleoperation page)")
 
+from ..errors import CommandRefused
 from .replay import ReplaySession
 from .server import ServerThread, create_app
-from .session import CommandRefused, TeleopSession
+from .session import TeleopSession
 
 __all__ = ["create_app", "TeleopSession", "ReplaySession", "CommandRefused", "ServerThread"]

@@ -20,9 +20,8 @@ import numpy as np
 
 from ..control.stick import STICK_FULL_SCALE
 from ..design import PAPER_PROTOTYPE
-from ..errors import InputError, check_range
+from ..errors import CommandRefused, InputError, check_range
 from ..store import Recording
-from .session import CommandRefused
 from .state import design_summary, empty_state, state_dict, workspace_dict
 
 __all__ = ["ReplaySession", "REPLAY_ACTIONS", "MAX_SPEED"]

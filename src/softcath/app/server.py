@@ -46,8 +46,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-from ..errors import InputError
-from .session import CommandRefused
+from ..errors import CommandRefused, InputError
 
 __all__ = ["create_app", "Broadcaster", "StickCommand", "TargetCommand", "ReplayCommand",
            "is_loopback", "bind_socket", "ServerThread", "serve", "TOKEN_COOKIE",

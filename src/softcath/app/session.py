@@ -31,21 +31,17 @@ import numpy as np
 
 from ..control.stick import STICK_FULL_SCALE, check_stick
 from ..design import EndEffectorDesign
-from ..errors import InputError, check_range
+from ..errors import CommandRefused, InputError, check_range
 from ..hardware.backend import BackendState, PressureBackend
 from .state import design_summary, empty_state, state_dict, workspace_dict
 
-__all__ = ["TeleopSession", "CommandRefused", "percentiles_ms", "DEFAULT_SILENCE_S"]
+__all__ = ["TeleopSession", "percentiles_ms", "DEFAULT_SILENCE_S"]
 
 #: Vent after this long without a command or heartbeat (s); the page beats every 0.1 s.
 DEFAULT_SILENCE_S = 1.0
 
 #: A step older than this means the loop has stalled: the page shows the link as lost.
 STALE_AFTER_S = 0.5
-
-
-class CommandRefused(Exception):
-    """A command that this session does not take (for example, any command during a replay)."""
 
 
 def percentiles_ms(samples_s, qs=(50, 95, 99)) -> dict[str, float | int | None]:

@@ -45,13 +45,10 @@ def build_parser() -> ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # that group is not written yet
-                continue
-            raise
-        module.register(sub)
+        # A missing command module is a broken install, never a smaller command:
+        # the import error propagates. (Optional extras are imported inside the
+        # handlers, so a core-only install still imports every module here.)
+        importlib.import_module(name).register(sub)
     return parser
 
 

@@ -1,17 +1,13 @@
 """Forward kinematics for the display, in a child process, so the control loop never waits.
 
-This was built when a two-muscle ``solve_pose`` cost 2-5 ms, more than a
-500 Hz tick's 2 ms; computed in a thread of the same process it held the
-interpreter lock the loop needs to wake on time (measured: it tripled the
-missed deadlines). With the resultant-moment construction (the default since
-commit 6decb43) a pose costs 0.12-0.21 ms for the paper's prototype
-(2026-12-13, docs/inverse.md section 5), which would fit in a tick: measured
-on a quiet machine, the loop misses as few deadlines with the pose in its
-slack (``pose="slack"``) as with this process. The process stays the default
-because it keeps the loop's timing independent of the forward model's cost,
-still milliseconds for ``combine="paper"`` (~1.1 ms a pair) or the reference
-solver. :class:`PoseProcess` runs the forward model in a child
-process (a fresh interpreter, safe next to other threads). The loop
+A pose computed in a thread of the loop's own process holds the interpreter
+lock the loop needs to wake on time; in a child process it cannot, so the
+loop's timing does not depend on what the forward model costs (milliseconds
+for ``combine="paper"`` or the reference solver). The measurements behind
+this choice, and how the pose in the loop's slack (``pose="slack"``) compares,
+are in docs/performance.md ("The displayed pose"). :class:`PoseProcess` runs
+the forward model in a child process (a fresh interpreter, safe next to other
+threads). The loop
 :meth:`~PoseProcess.post`\\ s the latest measured pressures and
 :meth:`~PoseProcess.poll`\\ s for a finished pose; both return at once. The
 child works on one request at a time, at most ``rate_hz`` a second, and the

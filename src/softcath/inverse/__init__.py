@@ -15,7 +15,8 @@
 See docs/inverse.md.
 """
 
-from .forward import ForwardModel, ForwardUnavailable, KinematicsForward
+from ..errors import ForwardUnavailable
+from .forward import ForwardModel, KinematicsForward
 from .hexagon import SECTOR_NAMES, SECTOR_PAIRS, Decomposition, ProjectedWorkspace
 from .solve import METHODS, PREDICTIONS, IKResult, IKSolver, get_solver, solve_ik
 from .table import PressureTable, TableSet

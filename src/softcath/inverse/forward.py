@@ -15,13 +15,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..design import EndEffectorDesign
-from ..errors import SoftcathError
+from ..errors import ForwardUnavailable
 
-__all__ = ["ForwardModel", "KinematicsForward", "ForwardUnavailable", "tips_and_convergence"]
-
-
-class ForwardUnavailable(SoftcathError, RuntimeError):
-    """softcath.kinematics is not installed or lacks what inverse kinematics needs."""
+__all__ = ["ForwardModel", "KinematicsForward", "tips_and_convergence"]
 
 
 @runtime_checkable

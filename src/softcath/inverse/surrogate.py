@@ -3,7 +3,7 @@
 The model-based inverse (:mod:`softcath.inverse.model`) evaluates forward
 kinematics several times per target, with derivatives. ``solve_pose`` is the
 model, but Newton on it costs 2-3 ms a target (three scalar calls of
-0.12-0.18 ms per iteration, measured 2026-12-13, docs/inverse.md section 2),
+0.12-0.18 ms per iteration, docs/performance.md),
 more than a 500 Hz tick's 2 ms and 40-60 times Newton on these tables. The
 pressures of a pair, though, live on a small square ``[p_lo, p_max]^2``
 over which the tip moves smoothly. :class:`PairSurface` samples the tip there

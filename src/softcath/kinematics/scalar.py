@@ -28,7 +28,7 @@ __all__ = ["SCALAR_ROWS", "solve_scalar", "stack_scalars"]
 
 #: Batches of at most this many rows are solved row by row on the scalar path:
 #: the batch path pays a fixed ~3-4 ms of numpy call overhead however few rows
-#: it gets, the scalar path ~0.05-0.15 ms a pose (2026-12-13, docs/performance.md).
+#: it gets, the scalar path ~0.05-0.15 ms a pose (docs/performance.md).
 SCALAR_ROWS = 16
 
 
