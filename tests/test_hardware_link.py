@@ -152,19 +152,59 @@ def test_gains_are_checked_by_the_firmware(backend):
     assert ack.result == P.ACK_BAD_PAYLOAD  # muscle 7 does not exist
 
 
-def test_heartbeats_keep_the_watchdog_quiet_and_silence_trips_it():
-    FakeBoard.instances.clear()
-    with SerialBackend(PAPER_PROTOTYPE, "fake", serial_factory=FakeBoard,
-                       heartbeat_s=0.02) as b:
-        b.set_pressures([200e3, 0, 0])
-        time.sleep(0.5)
-        assert "watchdog" not in b.read().faults
-    FakeBoard.instances.clear()
-    with SerialBackend(PAPER_PROTOTYPE, "fake", serial_factory=FakeBoard,
-                       heartbeat_s=None) as b:
-        b.set_pressures([200e3, 0, 0])
-        assert _wait(lambda: "watchdog" in b.read().faults)
-        assert b.link.latest.bleed.tolist() == [1.0, 1.0, 1.0]  # every muscle vented
+def test_heartbeats_keep_the_watchdog_quiet_and_silence_trips_it(backend):
+    # the control loop's calls feed the watchdog (every 20 ms here, as a 50 Hz loop)...
+    backend.set_pressures([200e3, 0, 0])
+    end = time.monotonic() + 0.5
+    while time.monotonic() < end:
+        backend.heartbeat()
+        time.sleep(0.02)
+    assert "watchdog" not in backend.read().faults
+    # ...and nothing else does: when the calls stop, the firmware vents, though the
+    # back-end, its link and this process are alive
+    assert _wait(lambda: "watchdog" in backend.read().faults, timeout=1.0)
+    assert backend.link.latest.bleed.tolist() == [1.0, 1.0, 1.0]  # every muscle vented
+
+
+def test_an_estop_whose_first_frame_is_corrupted_still_lands(backend):
+    backend.set_pressures([300e3, 300e3, 0])
+    assert _wait(lambda: backend.read().setpoints_pa[0] == 300e3)
+    backend.link.corrupt_next(P.MSG_ESTOP)  # one flipped bit on the wire
+    backend.estop()  # does not raise; resends until the firmware confirms
+    state = backend.read()
+    assert state.estop and "estop_unconfirmed" not in state.faults
+    assert backend.vent_confirmed() and backend.estop_frames >= 2
+    assert backend.link.latest.bleed.tolist() == [1.0, 1.0, 1.0]
+
+
+def test_an_estop_stays_asserted_until_the_host_resets_it(backend):
+    backend.estop()
+    assert backend.vent_confirmed()
+    # the E-stop is cleared behind the back-end's back (another program, a reboot)
+    backend.link.send(P.MSG_RESET)
+    assert _wait(lambda: backend.link.latest is not None
+                 and "estop" not in backend.link.latest.flags, timeout=1.0)
+    # the keeper sees it in the telemetry and asserts it again
+    assert _wait(backend.vent_confirmed, timeout=1.0)
+    assert "estop" in backend.read().faults
+    # set-points are not sent while it is asserted; reset() ends it
+    np.testing.assert_array_equal(backend.set_pressures([300e3, 0, 0]), 0.0)
+    backend.reset()
+    backend.set_pressures([300e3, 0, 0])
+    assert _wait(lambda: backend.read().setpoints_pa[0] == 300e3)
+    assert not backend.read().estop
+
+
+def test_an_estop_over_a_dead_line_is_reported_unconfirmed(backend):
+    board = FakeBoard.instances[-1]
+    board.silent = True  # nothing more comes back from the board (a dead receive line)
+    time.sleep(0.6)      # the last telemetry goes stale (link timeout 0.5 s)
+    backend.estop(wait_s=0.1)  # returns: the assertion goes on in the keeper
+    state = backend.read()
+    assert "estop_unconfirmed" in state.faults and not state.link_ok
+    frames = backend.estop_frames
+    time.sleep(0.1)
+    assert backend.estop_frames > frames  # still resending
 
 
 def test_the_link_reconnects_after_a_read_error(backend):

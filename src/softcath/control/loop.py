@@ -9,7 +9,9 @@ with a thumb-stick). Each tick of :class:`ControlLoop`:
 2. solves inverse kinematics for it (``"model"`` or ``"paper"``; the answer is
    reused while the input does not change);
 3. sends the pressures to the back-end (which clamps them again) unless the
-   loop is E-stopped, and tells the back-end the host is alive;
+   loop is E-stopped, and tells the back-end the loop is alive (a back-end
+   with a device watchdog feeds it only from these calls, so a stalled loop
+   lets the device vent);
 4. reads the measured pressures; :attr:`StepRecord.tip_m` and
    :attr:`StepRecord.backbone_m` are forward kinematics (``solve_pose``, the
    model itself) at *measured* pressures: where the end-effector is now, not
@@ -333,13 +335,14 @@ class ControlLoop:
         ik = self._solve(target)
         link_ok = True
         setpoints = np.zeros(3)
-        if not estopped:
-            try:
+        try:
+            if not estopped:
                 setpoints = np.asarray(self.backend.set_pressures(ik.pressures_pa), float)
-                self.backend.heartbeat()
-            except BackendError:
-                flags.append("backend_error")
-                link_ok = False
+            # Only the loop's ticks feed the device's watchdog: when they stop, it vents.
+            self.backend.heartbeat()
+        except BackendError:
+            flags.append("backend_error")
+            link_ok = False
         try:
             state = self.backend.read()
             measured = np.asarray(state.measured_pa, float)

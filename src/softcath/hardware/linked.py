@@ -5,10 +5,28 @@ calls into protocol frames on a :class:`~softcath.hardware.serial_link.SerialLin
 and reads the state back from telemetry. :class:`SerialBackend` is the real
 board (``serial:/dev/ttyACM0``); ``softcath.hardware.simavr`` subclasses
 :class:`LinkedBackend` for the co-simulation.
+
+Two safety rules live here (docs/hardware.md, "Safety rules"):
+
+- **An E-stop is a state the host asserts**, not a message: :meth:`LinkedBackend.estop`
+  sends ``MSG_ESTOP`` and resends it every ``ESTOP_RESEND_S`` until the
+  firmware's telemetry reports the E-stop latched and every valve venting,
+  and from then on re-asserts it whenever the telemetry stops saying so (a
+  reboot, a reset from elsewhere), until :meth:`LinkedBackend.reset`. A lost
+  or corrupted frame costs one resend, never the E-stop.
+- **Only the control loop feeds the firmware's watchdog**: frames go out when
+  the loop calls :meth:`set_pressures` or :meth:`heartbeat`, from its tick;
+  nothing here sends on a timer of its own, so a stalled or dead loop lets the
+  firmware vent 240 ms after its last tick.
+
+:meth:`LinkedBackend.read` reports what the firmware's telemetry says (set-points
+in force, measured pressures, E-stop latched), never what the host sent.
 """
 
 from __future__ import annotations
 
+import math
+import threading
 import time
 from collections.abc import Callable
 
@@ -20,10 +38,18 @@ from . import protocol as P
 from .backend import BackendState, PressureBackend, clamp_setpoints
 from .serial_link import DEFAULT_BAUD, SerialLink
 
-__all__ = ["LinkedBackend", "SerialBackend", "FAULT_FLAGS", "open_serial"]
+__all__ = ["LinkedBackend", "SerialBackend", "FAULT_FLAGS", "open_serial", "ESTOP_RESEND_S",
+           "ESTOP_WAIT_S"]
 
 #: Telemetry status flags that mean "something is wrong" (BackendState.faults).
 FAULT_FLAGS = ("estop", "watchdog", "overpressure", "sensor", "overrun", "wdt_reset")
+#: An unconfirmed E-stop is sent again this often, s (two telemetry periods).
+ESTOP_RESEND_S = 0.02
+#: :meth:`LinkedBackend.estop` waits this long for the firmware to confirm, s;
+#: then it returns and the assertion goes on (``estop_unconfirmed`` in the faults).
+ESTOP_WAIT_S = 0.3
+#: How often the keeper thread checks an asserted E-stop, s.
+_KEEP_PERIOD_S = 0.005
 
 
 class LinkedBackend(PressureBackend):
@@ -38,6 +64,16 @@ class LinkedBackend(PressureBackend):
         self._pump = pump
         self._sent = np.zeros(3)
         self.info: P.Info | None = None
+        self._vent_wanted = False
+        self._estop_sent_at = -math.inf
+        self.estop_frames = 0  #: E-stop frames sent since this back-end was opened
+        self.keeper_error: str | None = None
+        self._keeper_stop = threading.Event()
+        self._keeper: threading.Thread | None = None
+        if pump is None:  # with a pump (lockstep) the pump's owner calls _assert_vent
+            self._keeper = threading.Thread(target=self._keep, name="softcath-estop-keeper",
+                                            daemon=True)
+            self._keeper.start()
 
     def _hello(self, attempts: int = 1, every_s: float = 0.25) -> P.Info:
         last: BackendError | None = None
@@ -55,24 +91,62 @@ class LinkedBackend(PressureBackend):
         """Send one frame and wait for its :class:`~softcath.hardware.protocol.Ack`."""
         return self.link.request(msg_type, payload, timeout_s, pump=self._pump)
 
+    # -- the E-stop as an asserted state
+    def _now(self) -> float:
+        """The clock E-stop resends are timed on (simulated time in lockstep)."""
+        return time.monotonic()
+
+    def vent_confirmed(self) -> bool:
+        """The firmware's fresh telemetry says: E-stop latched, every valve venting."""
+        t = self.link.latest
+        return (t is not None and self.link.link_ok and "estop" in t.flags
+                and "venting" in t.flags)
+
+    def _assert_vent(self) -> None:
+        """While an E-stop is wanted and not confirmed, (re)send it, at most every ESTOP_RESEND_S."""
+        if not self._vent_wanted or self.vent_confirmed():
+            return
+        now = self._now()
+        if now - self._estop_sent_at < ESTOP_RESEND_S:
+            return
+        self._estop_sent_at = now
+        try:
+            self.link.send(P.MSG_ESTOP)
+            self.estop_frames += 1
+        except BackendError as exc:  # the port is reconnecting: the next round retries
+            self.keeper_error = str(exc)
+
+    def _keep(self) -> None:
+        while not self._keeper_stop.wait(_KEEP_PERIOD_S):
+            try:
+                self._assert_vent()
+            except Exception as exc:  # noqa: BLE001 - the keeper of the E-stop must not die
+                self.keeper_error = f"{type(exc).__name__}: {exc}"
+
     # -- PressureBackend
     def set_pressures(self, pressures_pa) -> np.ndarray:
         """Clamp on the host, then stream (no ACK: a control loop sends at its own rate).
 
         What the firmware holds comes back in every telemetry frame
         (:meth:`read`); :meth:`request` with ``MSG_SETPOINT`` waits for an ACK.
+        While an E-stop is asserted nothing is sent (zeros are returned).
         """
         sent = clamp_setpoints(self.design, pressures_pa)
+        if self._vent_wanted:
+            return np.zeros(3)
         self.link.send(P.MSG_SETPOINT_STREAM, P.encode_setpoints(sent))
         self._sent = sent
         return sent.copy()
 
     def read(self) -> BackendState:
+        """The firmware's own account; ``estop_unconfirmed`` while an E-stop is not yet confirmed."""
         t = self.link.latest
+        pending = ("estop_unconfirmed",) if self._vent_wanted and not self.vent_confirmed() \
+            else ()
         if t is None:
-            return BackendState(time_s=0.0, setpoints_pa=self._sent.copy(),
-                                measured_pa=np.full(3, np.nan), link_ok=False)
-        faults = tuple(f for f in t.flags if f in FAULT_FLAGS) + t.faults
+            return BackendState(time_s=0.0, setpoints_pa=np.full(3, np.nan),
+                                measured_pa=np.full(3, np.nan), link_ok=False, faults=pending)
+        faults = tuple(f for f in t.flags if f in FAULT_FLAGS) + t.faults + pending
         return BackendState(time_s=t.tick_ms / 1e3, setpoints_pa=t.setpoints_pa.copy(),
                             measured_pa=t.measured_pa.copy(), link_ok=self.link_ok,
                             estop="estop" in t.flags, faults=faults)
@@ -81,19 +155,45 @@ class LinkedBackend(PressureBackend):
     def link_ok(self) -> bool:
         return self.link.link_ok
 
-    def estop(self) -> None:
-        ack = self.request(P.MSG_ESTOP)
-        if ack.result != P.ACK_OK:
-            raise BackendError(f"E-stop answered {ack.result_name}")
-        self._sent = np.zeros(3)
+    def estop(self, wait_s: float = ESTOP_WAIT_S) -> None:
+        """Assert the E-stop until :meth:`reset`; wait up to ``wait_s`` for the firmware to confirm.
 
-    def reset(self) -> None:
-        ack = self.request(P.MSG_RESET)
-        if ack.result != P.ACK_OK:
-            raise BackendError(f"reset answered {ack.result_name}")
+        Never raises for a lost frame or a link that is down: the assertion
+        goes on (resent every ``ESTOP_RESEND_S``, re-checked against every
+        telemetry frame) and :meth:`read` says ``estop_unconfirmed`` until the
+        firmware reports the vent.
+        """
+        self._vent_wanted = True
         self._sent = np.zeros(3)
+        self._estop_sent_at = -math.inf
+        deadline = self._now() + wait_s
+        while True:
+            self._assert_vent()
+            if self.vent_confirmed() or self._now() >= deadline:
+                return
+            if self._pump is not None:
+                self._pump()
+            else:
+                time.sleep(0.002)
+
+    def reset(self, attempts: int = 3) -> None:
+        """Stop asserting the E-stop, then clear the firmware's latched faults (retried)."""
+        self._vent_wanted = False
+        last: BackendError | None = None
+        for _ in range(attempts):
+            try:
+                ack = self.request(P.MSG_RESET)
+            except BackendError as exc:  # a lost frame or reply: ask again
+                last = exc
+                continue
+            if ack.result != P.ACK_OK:
+                raise BackendError(f"reset answered {ack.result_name}")
+            self._sent = np.zeros(3)
+            return
+        raise BackendError(f"the firmware did not acknowledge the reset: {last}")
 
     def heartbeat(self) -> None:
+        """The control loop's tick is alive: feeds the firmware's watchdog."""
         self.link.heartbeat()
 
     # -- beyond the interface
@@ -119,6 +219,9 @@ class LinkedBackend(PressureBackend):
         return self.request(P.MSG_CONFIG, P.encode_config(period_ms))
 
     def close(self) -> None:
+        self._keeper_stop.set()
+        if self._keeper is not None:
+            self._keeper.join(timeout=1.0)
         self.link.close()
 
 
@@ -127,24 +230,22 @@ class SerialBackend(LinkedBackend):
 
     Opening an Arduino Mega's port resets it (DTR) and its bootloader waits
     about a second before the firmware starts, so the HELLO is repeated for
-    up to ``boot_wait_s``. A heartbeat thread keeps the firmware's watchdog
-    fed while this process and the link are alive (``heartbeat_s=None``
-    turns it off; then every set-point or :meth:`heartbeat` must come within
-    240 ms).
+    up to ``boot_wait_s``. The firmware vents unless a set-point or
+    :meth:`heartbeat` comes from the control loop at least every 240 ms.
     """
 
     name = "serial"
 
     def __init__(self, design: EndEffectorDesign, port: str, *, baudrate: int = DEFAULT_BAUD,
-                 heartbeat_s: float | None = 0.05, boot_wait_s: float = 3.0,
-                 timeout_s: float = 0.5, serial_factory=None) -> None:
-        link = SerialLink(port, baudrate=baudrate, heartbeat_s=heartbeat_s, timeout_s=timeout_s,
+                 boot_wait_s: float = 3.0, timeout_s: float = 0.5,
+                 serial_factory=None) -> None:
+        link = SerialLink(port, baudrate=baudrate, timeout_s=timeout_s,
                           serial_factory=serial_factory)
         super().__init__(design, link)
         try:
             self._hello(attempts=max(1, int(boot_wait_s / 0.25)))
         except BackendError:
-            link.close()
+            self.close()
             raise
         self._opened_at = time.monotonic()
 

@@ -7,11 +7,10 @@ history, hands telemetry to subscribers, and matches each :class:`Ack` to the
 request that caused it by sequence number. When the port fails it is closed
 and reopened every ``reconnect_s`` seconds until :meth:`close`.
 
-An optional heartbeat thread sends ``MSG_HEARTBEAT`` every
-``heartbeat_s`` seconds. That keeps the firmware's 240 ms watchdog from
-venting while the host process and the link are alive; a control loop that
-wants the watchdog to also catch its own stalls leaves it off
-(``heartbeat_s=None``) and sends set-points or :meth:`heartbeat` itself.
+Nothing here sends by itself: the firmware's 240 ms watchdog is fed only by
+the frames the host's control loop sends (set-points, :meth:`heartbeat`), so
+a loop that stalls or dies stops feeding it although this process and the
+link are alive (docs/hardware.md, "Safety rules").
 """
 
 from __future__ import annotations
@@ -47,18 +46,23 @@ class LinkStats:
     telemetry_gaps: int
 
 
+def _flip_one_bit(frame: bytes) -> bytes:
+    """The frame with one bit of its last CRC byte flipped (never into a delimiter)."""
+    out = bytearray(frame)
+    out[-2] ^= 0x01 if out[-2] != 0x01 else 0x02
+    return bytes(out)
+
+
 class SerialLink:
     """Framed, sequenced messages over one serial port; see the module docstring."""
 
     def __init__(self, port: str, *, baudrate: int = DEFAULT_BAUD, timeout_s: float = 0.5,
-                 reconnect_s: float | None = 0.5, heartbeat_s: float | None = None,
-                 history: int = 20000,
+                 reconnect_s: float | None = 0.5, history: int = 20000,
                  serial_factory: Callable[..., object] | None = None) -> None:
         self.port = port
         self.baudrate = baudrate
         self.timeout_s = timeout_s
         self.reconnect_s = reconnect_s
-        self.heartbeat_s = heartbeat_s
         self._factory = serial_factory
         self._ser = None
         self._lock = threading.Lock()        # serialises writes and the seq counter
@@ -80,11 +84,7 @@ class SerialLink:
         self._reader = threading.Thread(target=self._read_loop, name=f"serial-rx {port}",
                                         daemon=True)
         self._reader.start()
-        self._hb: threading.Thread | None = None
-        if heartbeat_s:
-            self._hb = threading.Thread(target=self._heartbeat_loop, name="serial-heartbeat",
-                                        daemon=True)
-            self._hb.start()
+        self._corrupt_type: int | None = None
 
     # -- port
     def _open_port(self) -> None:
@@ -217,9 +217,17 @@ class SerialLink:
                 self._replies.pop(seq, None)
                 if msg_type == P.MSG_HELLO:
                     self._info = None
-            self._write_raw(P.build_frame(msg_type, seq, payload))
+            frame = P.build_frame(msg_type, seq, payload)
+            if self._corrupt_type == msg_type:
+                self._corrupt_type = None
+                frame = _flip_one_bit(frame)
+            self._write_raw(frame)
             self.tx_frames += 1
             return seq
+
+    def corrupt_next(self, msg_type: int) -> None:
+        """Fault injection: flip one bit of the next frame of ``msg_type`` on the wire."""
+        self._corrupt_type = msg_type
 
     def send_raw(self, data: bytes) -> None:
         """Write bytes as they are (tests: garbage, hand-made frames)."""
@@ -278,14 +286,6 @@ class SerialLink:
             time.sleep(0.0002)
         return True
 
-    def _heartbeat_loop(self) -> None:
-        while not self._stop.wait(self.heartbeat_s):
-            try:
-                if self._ser is not None:
-                    self.heartbeat()
-            except BackendError:
-                pass  # the reader reconnects
-
     # -- state
     def stats(self) -> LinkStats:
         return LinkStats(self.tx_frames, self.tx_bytes, self.rx_bytes, self._parser.ok,
@@ -296,8 +296,6 @@ class SerialLink:
         self._stop.set()
         self._drop("closed")
         self._reader.join(timeout=1.0)
-        if self._hb is not None:
-            self._hb.join(timeout=1.0)
 
     def __enter__(self):
         return self

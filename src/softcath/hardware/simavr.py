@@ -172,9 +172,11 @@ class Trace:
 class SimavrBackend(LinkedBackend):
     """The firmware in simavr with the pneumatic plant; see the module docstring.
 
-    ``heartbeat_s`` sets how often (simulated seconds in lockstep, wall
-    seconds when paced) a heartbeat is sent while :attr:`auto_heartbeat` is
-    on; tests turn it off to watch the firmware's watchdog. ``record`` keeps
+    In lockstep, where no control loop runs, the back-end stands in for one:
+    while :attr:`auto_heartbeat` is on it sends a heartbeat every
+    ``heartbeat_s`` simulated seconds; tests turn it off to watch the
+    firmware's watchdog. Paced, only the caller's :meth:`set_pressures` and
+    :meth:`heartbeat` feed the watchdog, as on a board. ``record`` keeps
     the per-millisecond :attr:`trace` (default: in lockstep only, since a
     paced session may run for hours).
     """
@@ -205,8 +207,7 @@ class SimavrBackend(LinkedBackend):
         self._stop = threading.Event()
         self._error: BaseException | None = None
         try:
-            link = SerialLink(self.harness.pty, reconnect_s=None if lockstep else 0.5,
-                              heartbeat_s=None if lockstep else heartbeat_s)
+            link = SerialLink(self.harness.pty, reconnect_s=None if lockstep else 0.5)
         except BaseException:
             self.harness.close()
             raise
@@ -256,6 +257,8 @@ class SimavrBackend(LinkedBackend):
         if self.lockstep and self.auto_heartbeat and self.time_s >= self._next_hb - 1e-9:
             self.link.heartbeat()
             self._next_hb = self.time_s + self.heartbeat_s
+        if self.lockstep:
+            self._assert_vent()  # paced, the keeper thread does it
         self._pending_mv = self.plant.analog_inputs_mv()
         self.last_state = st
         return st
@@ -268,6 +271,9 @@ class SimavrBackend(LinkedBackend):
         except BaseException as exc:  # reported by the next call
             if not self._stop.is_set():
                 self._error = exc
+
+    def _now(self) -> float:
+        return self.time_s if self.lockstep else super()._now()
 
     def _pump_one(self) -> None:
         self.advance(self.harness.period_s)
@@ -306,7 +312,7 @@ class SimavrBackend(LinkedBackend):
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         try:
-            self.link.close()
+            super().close()
         finally:
             self.harness.close()
 
