@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import struct
+import threading
 import time
 
 import numpy as np
@@ -309,3 +310,80 @@ def test_cli_refuses_unsafe_or_unknown_input(capsys):
     assert "--to-kpa = 900 kPa" in err and "827" in err and err.count("\n") == 1
     assert main(["hil", "watchdog", "--backend", "sim"]) == 2
     assert main(["hil", "step", "--backend", "nope"]) == 2
+
+
+# -- the E-stop as a state, and a heartbeat that only a live control loop gives
+
+VENT_WITHIN_S = 0.300   # targets for both fault kinds: vent within 300 ms of the fault,
+FINAL_BELOW_PA = 20e3   # and every muscle below 20 kPa 1 s after it
+
+
+def test_estop_noise_an_estop_with_a_corrupted_first_frame_still_vents(sim):
+    r = hil.run_fault(sim, "estop-noise")  # raised after 0.5 s, and never vented, before
+    assert r.vented and r.reaction_s <= VENT_WITHIN_S
+    assert np.all(r.final_pa < FINAL_BELOW_PA)
+    assert "estop" in r.faults and "estop_unconfirmed" not in r.faults
+    assert r.counters["rx_crc_errors"] >= 1 and r.counters["estop_frames"] >= 2
+    # and it stays asserted: the firmware is reset behind the host's back ...
+    sim.link.send(P.MSG_RESET)
+    sim.advance(0.1)
+    # ... and the back-end, seeing it in the telemetry, E-stops it again
+    assert sim.vent_confirmed() and sim.read().estop
+    assert np.all(sim.plant.muscle_pa < FINAL_BELOW_PA)
+
+
+def test_cli_estop_noise_and_host_stall_json(capsys):
+    for kind in ("estop-noise", "host-stall"):
+        assert main(["hil", "fault", "--kind", kind, "--json"]) == 0
+        data = json.loads(capsys.readouterr().out)
+        assert data["kind"] == kind and data["vented"]
+        assert data["vent_started_ms"] <= VENT_WITHIN_S * 1e3
+        assert len(data["final_kpa"]) == 3 and max(data["final_kpa"]) < FINAL_BELOW_PA / 1e3
+    # host-stall: the firmware's own watchdog, no earlier than its 240 ms
+    # (FW_HEARTBEAT_TIMEOUT_MS) after the loop's last frame
+    assert data["vent_started_ms"] >= 239 and "watchdog" in data["fault"]
+
+
+def test_a_stalled_control_loop_lets_the_firmware_vent():
+    """The real ControlLoop on the paced co-simulation; its thread blocks in a tick."""
+    from softcath.control import ControlLoop
+    from softcath.hardware.simavr import SimavrBackend
+
+    backend = SimavrBackend(PAPER_PROTOTYPE, lockstep=False, record=True)
+    stall, release, stalled_at, ticks = threading.Event(), threading.Event(), [], []
+
+    def on_step(rec):
+        ticks.append(rec)
+        if stall.is_set() and not release.is_set():
+            stalled_at.append(backend.time_s)
+            release.wait()  # stuck here: the process, the back-end and the link live on
+
+    loop = ControlLoop(PAPER_PROTOTYPE, backend, pose="slack", on_step=on_step)
+    deadline = time.monotonic() + 120.0  # guards for a busy machine, not figures
+
+    def wait_for(pred):
+        while time.monotonic() < deadline and not pred():
+            time.sleep(0.02)
+        return pred()
+
+    try:
+        loop.start()  # at the centre: zero set-points while the first ticks build tables
+        assert wait_for(lambda: len(ticks) > 20)
+        loop.set_target(0.0, 8e-3)  # well inside the workspace: a few 100 kPa
+        assert wait_for(lambda: backend.plant.muscle_pa.max() >= 200e3)
+        assert not backend.read().faults  # the live loop alone keeps the watchdog fed
+        stall.set()
+        assert wait_for(lambda: stalled_at and backend.time_s > stalled_at[0] + 1.05)
+        with backend._lock:
+            t, p, fill, bleed = backend.trace.arrays()
+        t_stall = stalled_at[0]
+        k = hil._vent_index(fill, bleed, int(np.searchsorted(t, t_stall)))
+        assert k is not None and t[k] - t_stall <= VENT_WITHIN_S
+        assert np.all(p[int(np.searchsorted(t, t_stall + 1.0))] < FINAL_BELOW_PA)
+        assert "watchdog" in backend.read().faults
+    finally:
+        release.set()  # the blocked tick returns and the loop stops
+        try:
+            loop.stop()
+        finally:
+            backend.close()

@@ -48,9 +48,14 @@ def register(sub) -> None:
     p = add_command(inner, "fault", _fault, "inject a fault and report what the firmware did")
     _backend_flag(p, "simavr only")
     p.add_argument("--kind", required=True,
-                   choices=["overpressure", "sensor", "garbage", "estop"],
+                   choices=["overpressure", "sensor", "garbage", "estop", "estop-noise",
+                            "host-stall"],
                    help="overpressure: fill valve stuck open and bleed blocked; sensor: "
-                        "transducer wire open; garbage: corrupted frames; estop: host E-stop")
+                        "transducer wire open; garbage: corrupted frames; estop: host E-stop; "
+                        "estop-noise: host E-stop whose first frame is corrupted on the wire; "
+                        "host-stall: the host's control loop stops ticking while its process "
+                        "and link stay up (runs paced, in real time). estop-noise and "
+                        "host-stall pressurise every muscle")
     p.add_argument("--muscle", default="R", help="muscle the fault hits (R, G or B)")
     p.add_argument("--pressure-kpa", type=float, default=689.4,
                    help="that muscle's set-point before the fault (kPa)")
@@ -66,7 +71,7 @@ def _backend_flag(p, allowed: str) -> None:
     p.add_argument("--backend", default="simavr", help=f"pressure back-end ({allowed})")
 
 
-def _open(args, **pressure_flags):
+def _open(args, paced: bool = False, **pressure_flags):
     """Check the pressure flags against the design's limits, then open the back-end."""
     from ..extras import require
     from ..hardware.hil import open_hil_backend
@@ -76,7 +81,7 @@ def _open(args, **pressure_flags):
     design = load_design_arg(args)
     for flag, value in pressure_flags.items():
         check_range(flag, value, "kPa", 0.0, design.max_pressure / 1e3)
-    return open_hil_backend(args.backend, design)
+    return open_hil_backend(args.backend, design, paced=paced)
 
 
 def _fmt(v, unit: str = "") -> str:
@@ -174,9 +179,10 @@ def _watchdog(args) -> Output:
 
 
 def _fault(args) -> Output:
-    from ..hardware.hil import run_fault
+    from ..hardware.hil import PACED_KINDS, run_fault
 
-    backend = _open(args, **{"--pressure-kpa": args.pressure_kpa})
+    backend = _open(args, paced=args.kind in PACED_KINDS,
+                    **{"--pressure-kpa": args.pressure_kpa})
     try:
         result = run_fault(backend, args.kind, pressure_pa=args.pressure_kpa * 1e3,
                            muscle=args.muscle)
@@ -185,9 +191,9 @@ def _fault(args) -> Output:
     data = result.to_dict()
     rows = [("backend", data["backend"]), ("injected", data["injected"]),
             ("firmware vented", "yes" if data["vented"] else "no"),
-            ("reaction", _fmt(data["reaction_ms"], "ms after the fault")),
+            ("vent started", _fmt(data["vent_started_ms"], "ms after the fault")),
             ("peak", _fmt(data["peak_kpa"], "kPa")),
-            ("final (kPa)", ", ".join(f"{v:.1f}" for v in data["final_kpa"])),
+            ("1 s after the fault (kPa)", ", ".join(f"{v:.1f}" for v in data["final_kpa"])),
             ("set-points now (kPa)", ", ".join(f"{v:.1f}" for v in data["setpoints_kpa"])),
             ("fault", ", ".join(data["fault"]) or "none"),
             ("status flags", ", ".join(data["flags"])),

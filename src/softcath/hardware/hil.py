@@ -17,6 +17,7 @@ distance from the target over the last 100 ms.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -30,14 +31,22 @@ from .backend import PressureBackend, open_backend
 __all__ = ["StepResult", "WatchdogResult", "FaultResult", "step_metrics", "run_step",
            "run_watchdog", "run_fault", "open_hil_backend", "FAULT_KINDS"]
 
-FAULT_KINDS = ("overpressure", "sensor", "garbage", "estop")
+FAULT_KINDS = ("overpressure", "sensor", "garbage", "estop", "estop-noise", "host-stall")
+#: Fault kinds that need the paced co-simulation: they are about the host's threads.
+PACED_KINDS = ("host-stall",)
+#: The host loop :func:`run_fault` stands in for with ``host-stall``: ControlLoop's default rate.
+_HOST_LOOP_S = 0.005
 
 
-def open_hil_backend(spec: str, design: EndEffectorDesign) -> PressureBackend:
-    """``simavr`` opens the lockstep co-simulation; anything else goes to ``open_backend``."""
+def open_hil_backend(spec: str, design: EndEffectorDesign, *, paced: bool = False
+                     ) -> PressureBackend:
+    """``simavr`` opens the co-simulation (lockstep, or ``paced`` in real time with its
+    trace recorded); anything else goes to ``open_backend``."""
     if spec == "simavr":
         from .simavr import SimavrBackend
 
+        if paced:
+            return SimavrBackend(design, lockstep=False, record=True)
         return SimavrBackend(design, lockstep=True)
     return open_backend(spec, design)
 
@@ -276,6 +285,7 @@ class FaultResult:
     def to_dict(self) -> dict:
         return {"backend": self.backend, "kind": self.kind, "injected": self.injected,
                 "vented": self.vented, "reaction_ms": self.reaction_s * 1e3,
+                "vent_started_ms": self.reaction_s * 1e3,
                 "peak_kpa": self.peak_pa / 1e3, "final_kpa": (self.final_pa / 1e3).tolist(),
                 "fault": list(self.faults), "flags": list(self.flags),
                 "setpoints_kpa": (self.setpoints_pa / 1e3).tolist(),
@@ -303,14 +313,24 @@ def _garbage(seed: int = 7) -> list[bytes]:
 
 def run_fault(backend, kind: str, *, pressure_pa: float = 689.4e3, hold_s: float = 0.4,
               observe_s: float = 1.0, muscle: str = "R") -> FaultResult:
-    """Inject one fault (``overpressure``, ``sensor``, ``garbage``, ``estop``) and report."""
+    """Inject one fault (one of :data:`FAULT_KINDS`) and report what the firmware did.
+
+    ``estop-noise`` and ``host-stall`` pressurise every muscle (the E-stop must
+    vent them all); the others only ``muscle``. ``final_pa`` is the plant
+    ``observe_s`` after the fault; ``reaction_s`` runs from the fault to the
+    first period with every fill valve shut and every bleed valve open.
+    """
     if kind not in FAULT_KINDS:
         raise InputError(f"unknown fault kind {kind!r}; choose one of {', '.join(FAULT_KINDS)}")
+    if kind in PACED_KINDS:
+        return _run_host_stall(backend, pressure_pa, hold_s, observe_s)
     _require_lockstep(backend, f"the {kind} fault test")
     i = _muscle_index(backend.design, muscle)
     check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1e-3)
     target = np.zeros(3)
     target[i] = pressure_pa
+    if kind == "estop-noise":
+        target[:] = pressure_pa
     backend.set_pressures(target)
     backend.advance(hold_s)
     before = _counters(backend.link.latest)
@@ -334,18 +354,88 @@ def run_fault(backend, kind: str, *, pressure_pa: float = 689.4e3, hold_s: float
             backend.link.send_raw(chunk)
         injected = "random bytes, a bit-flipped, a truncated, an oversized, an unknown and " \
                    "a short frame"
+    elif kind == "estop-noise":
+        backend.link.corrupt_next(P.MSG_ESTOP)
+        sent0 = backend.estop_frames
+        backend.estop()
+        injected = "E-stop from the host, its first frame corrupted on the wire (one bit)"
     else:
         backend.estop()
         injected = "E-stop from the host"
-    backend.advance(observe_s)
+    backend.advance(max(backend.harness.period_s, observe_s - (backend.time_s - t_inject)))
     t, p, fill, bleed = backend.trace.arrays()
     k = _vent_index(fill, bleed, 0)
     latest = backend.link.latest
     state = backend.read()
     after = _counters(latest)
     counters = {key: after[key] - before.get(key, 0) for key in after}
+    if kind == "estop-noise":
+        counters["estop_frames"] = backend.estop_frames - sent0
     plant.faults.clear()
+    j = min(len(t) - 1, int(np.searchsorted(t, t_inject + observe_s - 1e-9)))
     return FaultResult(backend.name, kind, injected, k is not None,
-                       math.nan if k is None else float(t[k] - t_inject), float(p[:, i].max()),
-                       p[-1].copy(), state.faults, latest.flags if latest else (),
+                       math.nan if k is None else float(t[k] - t_inject),
+                       float(p[:, i].max()) if kind != "estop-noise" else float(p.max()),
+                       p[j].copy(), state.faults, latest.flags if latest else (),
                        state.setpoints_pa, counters)
+
+
+def _run_host_stall(backend, pressure_pa: float, hold_s: float, observe_s: float
+                    ) -> FaultResult:
+    """The host's control loop stops ticking; its process, back-end and link stay up.
+
+    A thread stands in for the loop (what ``softcath.control.ControlLoop``
+    sends each tick: the set-points, then ``heartbeat()``, every 5 ms) and
+    then stops, as a loop stuck in a slow call or a deadlock would. The
+    back-end is the paced co-simulation, so every thread it runs keeps
+    running; only the loop's calls end.
+    """
+    if not (getattr(backend, "lockstep", True) is False and hasattr(backend, "trace")
+            and backend.record):
+        raise InputError("the host-stall fault test needs the paced simavr back-end with its "
+                         "trace (--backend simavr): it stops a host thread in real time")
+    check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1e-3)
+    target = np.full(3, float(pressure_pa))
+    stall = threading.Event()
+    failures: list[BaseException] = []
+
+    def host_loop() -> None:
+        try:
+            while not stall.wait(_HOST_LOOP_S):
+                backend.set_pressures(target)
+                backend.heartbeat()
+        except BaseException as exc:  # reported below
+            failures.append(exc)
+
+    thread = threading.Thread(target=host_loop, name="hil-host-loop", daemon=True)
+    thread.start()
+    # until the muscles are up (paced: simulated time follows the wall clock)
+    deadline = time.monotonic() + max(10.0, 20 * hold_s)
+    while time.monotonic() < deadline and not (
+            backend.plant.muscle_pa.min() >= 0.95 * pressure_pa and backend.time_s >= hold_s):
+        time.sleep(0.01)
+    before = _counters(backend.link.latest)
+    with backend._lock:  # between two exchanges: the trace and the clock agree
+        t_fault = backend.time_s
+        stall.set()
+    thread.join()
+    if failures:
+        raise failures[0]
+    end = time.monotonic() + 10.0 * observe_s + 5.0
+    while backend.time_s < t_fault + observe_s + 0.01 and time.monotonic() < end:
+        time.sleep(0.01)
+    backend.check()
+    with backend._lock:
+        t, p, fill, bleed = backend.trace.arrays()
+    after_fault = int(np.searchsorted(t, t_fault))
+    k = _vent_index(fill, bleed, after_fault)
+    j = min(len(t) - 1, int(np.searchsorted(t, t_fault + observe_s - 1e-9)))
+    latest = backend.link.latest
+    state = backend.read()
+    after = _counters(latest)
+    counters = {key: after[key] - before.get(key, 0) for key in after}
+    return FaultResult(backend.name, "host-stall",
+                       "the host's control loop stopped ticking (process, back-end and link up)",
+                       k is not None, math.nan if k is None else float(t[k] - t_fault),
+                       float(p[after_fault:].max()), p[j].copy(), state.faults,
+                       latest.flags if latest else (), state.setpoints_pa, counters)

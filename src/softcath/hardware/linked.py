@@ -14,10 +14,14 @@ Two safety rules live here (docs/hardware.md, "Safety rules"):
   and from then on re-asserts it whenever the telemetry stops saying so (a
   reboot, a reset from elsewhere), until :meth:`LinkedBackend.reset`. A lost
   or corrupted frame costs one resend, never the E-stop.
-- **Only the control loop feeds the firmware's watchdog**: frames go out when
-  the loop calls :meth:`set_pressures` or :meth:`heartbeat`, from its tick;
-  nothing here sends on a timer of its own, so a stalled or dead loop lets the
-  firmware vent 240 ms after its last tick.
+- **Only the control loop feeds the firmware's watchdog** once anything is
+  pressurised: frames go out when the loop calls :meth:`set_pressures` or
+  :meth:`heartbeat`, from its tick, so a stalled or dead loop lets the
+  firmware vent 240 ms after its last tick. Only while every set-point sent
+  since opening (or since the last reset or E-stop) is zero -- nothing to
+  vent -- does the back-end send heartbeats by itself, so that a back-end
+  opened before its loop starts (tables to build, a page to serve) does not
+  trip the watchdog for nothing.
 
 :meth:`LinkedBackend.read` reports what the firmware's telemetry says (set-points
 in force, measured pressures, E-stop latched), never what the host sent.
@@ -50,6 +54,8 @@ ESTOP_RESEND_S = 0.02
 ESTOP_WAIT_S = 0.3
 #: How often the keeper thread checks an asserted E-stop, s.
 _KEEP_PERIOD_S = 0.005
+#: Heartbeat period while nothing is pressurised, s (the firmware's timeout is 240 ms).
+IDLE_HEARTBEAT_S = 0.05
 
 
 class LinkedBackend(PressureBackend):
@@ -66,6 +72,7 @@ class LinkedBackend(PressureBackend):
         self.info: P.Info | None = None
         self._vent_wanted = False
         self._estop_sent_at = -math.inf
+        self._idle_beat_at = -math.inf
         self.estop_frames = 0  #: E-stop frames sent since this back-end was opened
         self.keeper_error: str | None = None
         self._keeper_stop = threading.Event()
@@ -103,7 +110,7 @@ class LinkedBackend(PressureBackend):
                 and "venting" in t.flags)
 
     def _assert_vent(self) -> None:
-        """While an E-stop is wanted and not confirmed, (re)send it, at most every ESTOP_RESEND_S."""
+        """While an E-stop is wanted and unconfirmed, (re)send it, at most every ESTOP_RESEND_S."""
         if not self._vent_wanted or self.vent_confirmed():
             return
         now = self._now()
@@ -120,8 +127,18 @@ class LinkedBackend(PressureBackend):
         while not self._keeper_stop.wait(_KEEP_PERIOD_S):
             try:
                 self._assert_vent()
+                self._idle_heartbeat()
             except Exception as exc:  # noqa: BLE001 - the keeper of the E-stop must not die
                 self.keeper_error = f"{type(exc).__name__}: {exc}"
+
+    def _idle_heartbeat(self) -> None:
+        """Keep the link alive while nothing is pressurised (see the module docstring)."""
+        if self._vent_wanted or np.any(self._sent) or not self.link.is_open:
+            return
+        now = self._now()
+        if now - self._idle_beat_at >= IDLE_HEARTBEAT_S:
+            self._idle_beat_at = now
+            self.link.heartbeat()
 
     # -- PressureBackend
     def set_pressures(self, pressures_pa) -> np.ndarray:
@@ -139,7 +156,7 @@ class LinkedBackend(PressureBackend):
         return sent.copy()
 
     def read(self) -> BackendState:
-        """The firmware's own account; ``estop_unconfirmed`` while an E-stop is not yet confirmed."""
+        """The firmware's own account; ``estop_unconfirmed`` until an E-stop is confirmed."""
         t = self.link.latest
         pending = ("estop_unconfirmed",) if self._vent_wanted and not self.vent_confirmed() \
             else ()
