@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..design import MUSCLE_NAMES, EndEffectorDesign
-from ..errors import InputError, check_range
+from ..errors import BackendError, InputError, check_range
 from . import protocol as P
 from .backend import PressureBackend, open_backend
 
@@ -418,6 +418,13 @@ def _run_host_stall(backend, pressure_pa: float, hold_s: float, observe_s: float
     with backend._lock:  # between two exchanges: the trace and the clock agree
         t_fault = backend.time_s
         stall.set()
+        early = "watchdog" in backend.read().faults
+    if early:  # the stand-in loop itself missed 240 ms: the figure would be meaningless
+        stall.set()
+        thread.join()
+        raise BackendError("the host loop stalled on its own before the test stopped it (the "
+                           "firmware's watchdog vented first): the machine is too busy; "
+                           "try again")
     thread.join()
     if failures:
         raise failures[0]
