@@ -21,7 +21,7 @@ import numpy as np
 from softcath import PAPER_PROTOTYPE
 from softcath.design import design_to_dict, load_design, save_design
 from softcath.kinematics import workspace
-from softcath.plotting import pyplot, save_figure
+from softcath.plotting import legend_below, pyplot, save_figure
 
 out_dir = Path(sys.argv[1] if len(sys.argv) > 1
                else os.environ.get("SOFTCATH_EXAMPLES_OUT", "out/examples"))
@@ -54,5 +54,6 @@ for label, design in (("paper", PAPER_PROTOTYPE), ("mine", loaded)):
             color=line.get_color(), alpha=0.3)
 ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal", title="front-view workspace")
 ax.grid(alpha=0.3)
-ax.legend(loc="lower left", fontsize=8)
+legend_below(ax)  # under the axes: inside it would hide a hexagon corner
+fig.tight_layout()
 print("plot:", save_figure(fig, out_dir / "04_workspaces.png"))

@@ -63,14 +63,58 @@ def machine_info() -> dict[str, Any]:
     }
 
 
-def run_benchmarks(groups: list[str] | None = None, progress: Callable[[str], None] | None = None
-                   ) -> dict[str, Any]:
-    """Run the chosen groups (all by default) and merge their figures into one dict."""
+#: Seconds each group took on the shared 2-core development machine under load
+#: (2026-12-16, one process per group); the first estimate before a run has
+#: been timed here. Afterwards the last run's times (:func:`group_estimates`) are used.
+TYPICAL_S: dict[str, float] = {"mpam": 7, "fk": 137, "ik": 19, "loop": 110, "sweep": 38,
+                               "hil": 26, "vision": 208}
+
+_TIMES_FILE = "bench-times.json"
+
+
+def _times_path():
+    from .inverse.cache import cache_dir
+
+    return cache_dir() / _TIMES_FILE
+
+
+def group_estimates() -> dict[str, float]:
+    """Seconds each group is expected to take: the last run here, else :data:`TYPICAL_S`."""
+    import json
+
+    est = dict(TYPICAL_S)
+    try:
+        last = json.loads(_times_path().read_text())
+        est.update({g: float(t) for g, t in last.items() if g in BENCHMARKS})
+    except (OSError, ValueError, TypeError, AttributeError):
+        pass
+    return est
+
+
+def _remember(times: dict[str, float]) -> None:
+    import json
+
+    try:
+        path = _times_path()
+        old = json.loads(path.read_text()) if path.exists() else {}
+        path.write_text(json.dumps({**old, **times}))
+    except (OSError, ValueError, TypeError):
+        pass  # an estimate is a convenience; never fail a benchmark over it
+
+
+def run_benchmarks(groups: list[str] | None = None,
+                   progress: Callable[[str, int, int], None] | None = None,
+                   done: Callable[[str, float], None] | None = None) -> dict[str, Any]:
+    """Run the chosen groups (all by default) and merge their figures into one dict.
+
+    ``progress(group, k, n)`` is called before group k of n, ``done(group, s)``
+    after it with its wall time; the times are kept for the next estimate.
+    """
+    chosen = [g for g in BENCHMARKS if not groups or g in groups]
     figures: dict[str, Any] = {}
-    for group, target in BENCHMARKS.items():
-        if groups and group not in groups:
-            continue
-        module_name, func_name = target.split(":")
+    times: dict[str, float] = {}
+    for k, group in enumerate(chosen, 1):
+        module_name, func_name = BENCHMARKS[group].split(":")
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -78,6 +122,11 @@ def run_benchmarks(groups: list[str] | None = None, progress: Callable[[str], No
                 continue  # that part is not there yet
             raise
         if progress:
-            progress(group)
+            progress(group, k, len(chosen))
+        t0 = time.perf_counter()
         figures.update(getattr(module, func_name)())
+        times[group] = time.perf_counter() - t0
+        if done:
+            done(group, times[group])
+    _remember(times)
     return figures

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ..bench import BENCHMARKS, machine_info, run_benchmarks
+from ..bench import BENCHMARKS, group_estimates, machine_info, run_benchmarks
 from ..errors import InputError
 from ._common import Output, add_command, format_table
 
@@ -15,6 +15,10 @@ def register(sub) -> None:
                    help=f"comma-separated groups to run, of: {', '.join(BENCHMARKS)}")
 
 
+def _duration(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 90 else f"{seconds / 60:.1f} min"
+
+
 def _bench(args) -> Output:
     groups = None
     if args.only:
@@ -23,7 +27,16 @@ def _bench(args) -> Output:
         if unknown:
             raise InputError(f"unknown benchmark group {unknown[0]!r}; choose from "
                              f"{', '.join(BENCHMARKS)}")
-    figures = run_benchmarks(groups, progress=lambda g: sys.stderr.write(f"bench: {g}...\n"))
+    chosen = [g for g in BENCHMARKS if not groups or g in groups]
+    est = group_estimates()
+    say = sys.stderr.write
+    say(f"bench: {len(chosen)} group{'s' if len(chosen) > 1 else ''} "
+        f"({', '.join(chosen)}), about {_duration(sum(est[g] for g in chosen))} on this "
+        "machine" + ("; --only GROUP,... runs fewer" if not groups else "") + "\n")
+    figures = run_benchmarks(
+        groups,
+        progress=lambda g, k, n: say(f"bench: [{k}/{n}] {g} (about {_duration(est[g])})...\n"),
+        done=lambda g, s: say(f"bench:       {g} took {_duration(s)}\n"))
     data = dict(figures)
     data["machine"] = machine_info()
     return Output(data, format_table(list(figures.items())))

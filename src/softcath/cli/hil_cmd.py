@@ -120,25 +120,35 @@ def _step(args) -> Output:
 
 
 def _plot_step(result, path: str) -> None:
+    """The step on two time scales: the transient (up to 3x the settling time) and the
+    whole record, so a 70 ms rise in a 1 s record is not a sliver at the left edge."""
     plt = pyplot()
 
     t = result.time_s * 1e3
-    fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot(t, result.pressure_pa / 1e3, label=f"{result.muscle} ({result.trace_source})")
     target = result.to_pa / 1e3
     span = abs(result.to_pa - result.from_pa) / 1e3
-    ax.axhline(target, color="k", lw=0.8, ls="--", label="set-point")
-    ax.axhspan(target - 0.02 * span, target + 0.02 * span, color="g", alpha=0.15,
-               label="±2 % band")
-    if math.isfinite(result.settling_time_s):
-        ax.axvline(result.settling_time_s * 1e3, color="g", lw=0.8)
-    ax.set_xlabel("time after the step (ms)")
+    settle_ms = result.settling_time_s * 1e3
+    rise_ms = result.rise_time_s * 1e3 if math.isfinite(result.rise_time_s) else t[-1] / 10
+    zoom_ms = min(t[-1], 3 * settle_ms if math.isfinite(settle_ms) else 5 * rise_ms)
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4), width_ratios=(3, 2))
+    for a in (ax, bx):
+        a.plot(t, result.pressure_pa / 1e3, label=f"{result.muscle} ({result.trace_source})")
+        a.axhline(target, color="k", lw=0.8, ls="--", label="set-point")
+        a.axhspan(target - 0.02 * span, target + 0.02 * span, color="g", alpha=0.15,
+                  label="±2 % band")
+        if math.isfinite(settle_ms):
+            a.axvline(settle_ms, color="g", lw=0.8, label="settled")
+        a.set_xlabel("time after the step (ms)")
+        a.grid(alpha=0.3)
+    ax.set_xlim(0, zoom_ms)
     ax.set_ylabel("gauge pressure (kPa)")
-    ax.set_title(f"step {result.from_pa / 1e3:g} → {target:g} kPa on {result.backend}: "
-                 f"overshoot {result.overshoot_pct:.2g} %, settling "
-                 f"{result.settling_time_s * 1e3:.0f} ms", fontsize=9)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.set_title(f"the transient (first {zoom_ms:.0f} ms)", fontsize=9)
+    ax.legend(fontsize=8, loc="lower right")
+    bx.set_xlim(0, t[-1])
+    bx.set_title(f"the whole record ({t[-1]:.0f} ms)", fontsize=9)
+    fig.suptitle(f"step {result.from_pa / 1e3:g} → {target:g} kPa on {result.backend}: "
+                 f"overshoot {result.overshoot_pct:.2g} %, settling {settle_ms:.0f} ms",
+                 fontsize=10)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, check_finite
-from ..plotting import pyplot, save_figure
+from ..plotting import legend_below, pyplot, save_figure
 from .accuracy import angle_between
 from .hexagon import ProjectedWorkspace
 from .solve import IKResult, IKSolver
@@ -137,7 +137,7 @@ def plot_trace(tr: Trace, ws: ProjectedWorkspace, path: str, title: str = "") ->
     ax.set_aspect("equal")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
-    ax.legend(loc="lower left", fontsize=8)
+    legend_below(ax, ncol=3)
     ax.set_title(title or f"{tr.shape}, {res.method} method")
     idx = np.arange(len(t))
     for m, c in enumerate(("tab:red", "tab:green", "tab:blue")):

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design import MUSCLE_NAMES, EndEffectorDesign
-from ..plotting import pyplot, save_figure
+from ..plotting import fit_3d_box, legend_below, pyplot, save_figure, view_across_bend
 from .pose import PoseResult, straight_pose
 from .workspace import WorkspaceResult
 
@@ -37,15 +37,15 @@ def plot_pose(design: EndEffectorDesign, pose: PoseResult, path: str | Path) -> 
         kpa = pose.pressures[j] / 1e3
         ax.plot(*musc[j].T, color=_COLOURS[name], lw=1.5,
                 label=f"MPAM {name} ({kpa:.0f} kPa)")
-    lim = design.backbone_length * 1e3 + 5
-    ax.set_xlim(-lim, lim)
-    ax.set_ylim(-lim, lim)
-    ax.set_zlim(0, lim)
+    fit_3d_box(ax, np.vstack([back, s_back, musc.reshape(-1, 3)]))
+    view_across_bend(ax, pose.tip[:2])
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
     ax.set_title("pose in the base frame")
-    ax.legend(loc="upper left", fontsize=8)
+    # One legend for both views, under them, where it hides no curve.
+    fig.legend(*ax.get_legend_handles_labels(), loc="lower center", ncol=5, fontsize=8,
+               frameon=False)
     # Side view: the plane through the axis and the tip (the plane of bending).
     ax2 = fig.add_subplot(1, 2, 2)
     tip = pose.tip[:2]
@@ -63,7 +63,7 @@ def plot_pose(design: EndEffectorDesign, pose: PoseResult, path: str | Path) -> 
     ax2.grid(alpha=0.3)
     ax2.set_title(f"side view: tip deflection {pose.deflection * 1e3:.1f} mm")
     fig.suptitle(f"softcath fk ({pose.method}, {pose.segments} segments)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     return save_figure(fig, path)
 
 
@@ -79,8 +79,9 @@ def plot_workspace(design: EndEffectorDesign, ws: WorkspaceResult, path: str | P
     ax.grid(alpha=0.3)
     ax2 = fig.add_subplot(1, 2, 2)
     proj = ws.projected * 1e3
-    ax2.scatter(proj[:, 0], proj[:, 1], s=1, c=ws.deflection * 1e3, cmap="viridis",
-                label="modelled tip, pairs of muscles")
+    dots = ax2.scatter(proj[:, 0], proj[:, 1], s=1, c=ws.deflection * 1e3, cmap="viridis",
+                       label="modelled tip, pairs of muscles")
+    fig.colorbar(dots, ax=ax2, shrink=0.8, label="tip deflection (mm)")
     hexa = np.vstack([ws.hexagon, ws.hexagon[:1]]) * 1e3
     ax2.plot(hexa[:, 0], hexa[:, 1], color="k", lw=1.5, label="hexagon A_i e_i (Fig. 21)")
     for j, name in enumerate(MUSCLE_NAMES):
@@ -92,7 +93,7 @@ def plot_workspace(design: EndEffectorDesign, ws: WorkspaceResult, path: str | P
     ax2.set_xlabel("x (mm)")
     ax2.set_ylabel("y (mm)")
     ax2.grid(alpha=0.3)
-    ax2.legend(loc="upper left", fontsize=7, framealpha=0.8)
+    legend_below(ax2)
     ax2.set_title("front view of the workspace (Fig. 21)")
     fig.tight_layout()
     return save_figure(fig, path)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..plotting import pyplot, save_figure
+from ..plotting import fit_3d_box, pyplot, save_figure, view_across_bend
 from .geometry import polyline_distance
 from .reconstruct import Reconstruction
 
@@ -99,16 +99,14 @@ def plot_comparison(comp: Comparison, path: str | Path, title: str | None = None
     ax3.plot(*model.T, "-o", color="tab:blue", ms=3, label="model")
     ax3.plot(*meas.T, "-", color="tab:red", lw=2, label="measured")
     ax3.scatter(*(comp.measured_tip * mm), color="tab:red", s=30)
-    ax3.set_xlim(-50, 50)
-    ax3.set_ylim(-50, 50)
-    ax3.set_zlim(0, 55)
-    ax3.set_box_aspect((100, 100, 55))  # equal scale on all three axes
+    fit_3d_box(ax3, np.vstack([meas, model]))
+    view_across_bend(ax3, comp.model_tip[:2])
     ax3.set_xlabel("x (mm)")
     ax3.set_ylabel("y (mm)")
     ax3.set_zlabel("z (mm)")
     ax3.legend(loc="upper left", fontsize=8)
-    views = [((0, 1), "front view: x-y (mm)"), ((0, 2), "side view: x-z (mm)"),
-             ((1, 2), "side view: y-z (mm)")]
+    views = [((0, 1), "front view (x-y)"), ((0, 2), "side view (x-z)"),
+             ((1, 2), "side view (y-z)")]
     for k, ((a, b), label) in enumerate(views):
         ax = fig.add_subplot(2, 2, k + 2)
         ax.plot(model[:, a], model[:, b], "-o", color="tab:blue", ms=3, label="model")
@@ -116,6 +114,8 @@ def plot_comparison(comp: Comparison, path: str | Path, title: str | None = None
         ax.plot(comp.model_tip[a] * mm, comp.model_tip[b] * mm, "s", color="tab:blue")
         ax.plot(comp.measured_tip[a] * mm, comp.measured_tip[b] * mm, "o", color="tab:red")
         ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel(f"{'xyz'[a]} (mm)")
+        ax.set_ylabel(f"{'xyz'[b]} (mm)")
         ax.grid(True, alpha=0.3)
         ax.set_title(label, fontsize=9)
     head = title or "model against measurement"
