@@ -19,8 +19,12 @@ Guards, outermost first: the host check (bound to loopback, only requests
 addressed to ``127.0.0.1``/``localhost`` are served, which defeats DNS
 rebinding); the token (when set, every request and WebSocket must carry it,
 else 401); the origin check (a browser page of another site may not command
-the device: a POST or WebSocket whose ``Origin`` differs from the server
-gets 403).
+the device: a POST or WebSocket whose ``Origin`` differs from the server,
+or is ``null`` as from a sandboxed frame or a file, gets 403); the body
+limit (a body over :data:`MAX_BODY_BYTES` gets 413 before it is read); the
+command rate limit per client (:data:`COMMAND_RATE_HZ`; HTTP over it gets
+429, on the WebSocket the newest stick, target or heartbeat waits for its
+turn; an E-stop is never limited).
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ import time
 from http.cookies import SimpleCookie
 from importlib import resources
 from typing import Annotated, Any, Literal
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs, quote, unquote, urlsplit
 
 from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
 from fastapi.exceptions import RequestValidationError
@@ -47,16 +51,30 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from ..errors import CommandRefused, InputError
+from .session import Session
 
 __all__ = ["create_app", "Broadcaster", "StickCommand", "TargetCommand", "ReplayCommand",
            "is_loopback", "bind_socket", "ServerThread", "serve", "TOKEN_COOKIE",
-           "DEFAULT_STREAM_HZ"]
+           "DEFAULT_STREAM_HZ", "MAX_BODY_BYTES", "MAX_WS_MESSAGE_BYTES", "COMMAND_RATE_HZ",
+           "COMMAND_BURST", "ECHO_CHARS"]
 
 #: Frames a second streamed to each page; the page draws at its own rate (>= 30 fps).
 DEFAULT_STREAM_HZ = 60.0
 
 #: Cookie that carries the token after the page was opened with ``?token=``.
 TOKEN_COOKIE = "softcath_token"
+
+#: The largest request body taken, bytes (a command is under 100); larger gets 413 unread.
+MAX_BODY_BYTES = 4096
+#: The largest WebSocket message taken, bytes (larger closes the connection, code 1009);
+#: anything up to it is parsed (nesting depth bounded by the parser) and answered.
+MAX_WS_MESSAGE_BYTES = 256 * 1024
+#: Commands a second each client may send (sustained), and the burst it may send at once.
+#: More than the loop's 200 Hz cannot reach the device anyway; an E-stop is never limited.
+COMMAND_RATE_HZ = 250.0
+COMMAND_BURST = 50
+#: The most characters of a refused value that an error message repeats.
+ECHO_CHARS = 40
 
 _STICK = Annotated[int, Field(strict=True, ge=-512, le=512,
                               description="stick units, -512..512 (paper, section 5.2)")]
@@ -103,34 +121,50 @@ _WS_COMMANDS: dict[str, type[BaseModel]] = {
 }
 
 
+def _short(text: str, n: int = ECHO_CHARS) -> str:
+    """At most ``n`` characters of ``text``, ASCII (a lone surrogate cannot break a reply)."""
+    text = text if len(text) <= n else text[:n] + f"... ({len(text)} characters)"
+    return text.encode("ascii", "backslashreplace").decode("ascii")
+
+
 def _reason(errors: list[dict[str, Any]]) -> str:
-    """Pydantic's errors as one readable line: ``x: Input should be ... (got 600)``."""
+    """Pydantic's errors as one readable line: ``x: Input should be ... (got 600)``.
+
+    A refused value is repeated only as a short prefix (a 10 MB string in is
+    not 20 MB out).
+    """
     parts = []
-    for e in errors:
-        loc = ".".join(str(p) for p in e.get("loc", ()) if p != "body") or "body"
+    for e in errors[:5]:
+        loc = _short(".".join(str(p) for p in e.get("loc", ()) if p != "body") or "body")
         got = e.get("input")
-        shown = "" if isinstance(got, dict) or got is None else f" (got {got!r})"
-        parts.append(f"{loc}: {e.get('msg', 'invalid')}{shown}")
+        shown = "" if isinstance(got, (dict, list)) or got is None else \
+            f" (got {_short(repr(got))})"
+        parts.append(f"{loc}: {_short(str(e.get('msg', 'invalid')), 200)}{shown}")
+    if len(errors) > 5:
+        parts.append(f"and {len(errors) - 5} more")
     return "; ".join(parts)
 
 
 def _jsonable_errors(errors: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
-    for e in errors:
-        item = {"loc": [str(p) for p in e.get("loc", ())], "msg": e.get("msg", ""),
-                "type": e.get("type", "")}
+    for e in errors[:5]:
+        item = {"loc": [_short(str(p)) for p in e.get("loc", ())][:8],
+                "msg": _short(str(e.get("msg", "")), 200), "type": str(e.get("type", ""))}
         inp = e.get("input")
         if isinstance(inp, float) and not math.isfinite(inp):
             item["input"] = repr(inp)  # JSON has no NaN or infinity
-        elif isinstance(inp, (int, float, str, bool)) or inp is None:
-            item["input"] = inp
+        elif isinstance(inp, str):
+            item["input"] = _short(inp)
+        elif isinstance(inp, (int, float, bool)) or inp is None:
+            item["input"] = inp if not isinstance(inp, int) or abs(inp) < 10**15 else _short(
+                repr(inp))
         out.append(item)
     return out
 
 
 # ---------------------------------------------------------------------- commands
 
-def apply_command(session: Any, kind: str, body: BaseModel | None) -> None:
+def apply_command(session: Session, kind: str, body: Any) -> None:
     """Run one validated command on the session (raises InputError or CommandRefused)."""
     if kind == "stick":
         session.stick(body.x, body.y, body.t_ms)
@@ -148,7 +182,7 @@ def apply_command(session: Any, kind: str, body: BaseModel | None) -> None:
         raise InputError(f"unknown command {kind!r}")
 
 
-def _ok(session: Any) -> dict[str, Any]:
+def _ok(session: Session) -> dict[str, Any]:
     return {"ok": True, "state": session.state()}
 
 
@@ -180,7 +214,7 @@ class Broadcaster:
     (counted in ``dropped``), so memory does not grow with slow clients.
     """
 
-    def __init__(self, session: Any, hz: float = DEFAULT_STREAM_HZ) -> None:
+    def __init__(self, session: Session, hz: float = DEFAULT_STREAM_HZ) -> None:
         if not (isinstance(hz, (int, float)) and 1.0 <= hz <= 500.0):
             raise InputError(f"stream rate = {hz} Hz is out of range; allowed [1, 500] Hz")
         self.session = session
@@ -285,8 +319,26 @@ def _supplied_token(scope, headers: dict[str, str]) -> tuple[str | None, bool]:
         with contextlib.suppress(Exception):
             cookie.load(headers["cookie"])
         if TOKEN_COOKIE in cookie:
-            return cookie[TOKEN_COOKIE].value, False
+            return unquote(cookie[TOKEN_COOKIE].value), False
     return None, False
+
+
+def _foreign_origin(headers: dict[str, str]) -> str | None:
+    """The ``Origin`` of a request from another site (None: same site or no browser).
+
+    ``null`` is foreign: a browser sends it from a sandboxed frame, a ``data:``
+    or ``file:`` page, or after a cross-site redirect — never from this page.
+    """
+    origin = headers.get("origin")
+    if origin is None:
+        return None  # not a browser (curl, a script): the token and host checks apply
+    if origin.strip().lower() == "null":
+        return origin
+    try:
+        netloc = urlsplit(origin).netloc.lower()
+    except ValueError:
+        return origin
+    return None if netloc and netloc == headers.get("host", "").lower() else origin
 
 
 class _Guard:
@@ -326,16 +378,16 @@ class _Guard:
                 return await self._deny(scope, receive, send, 401,
                                         "missing or wrong token: open the page with "
                                         "?token=TOKEN or send 'Authorization: Bearer TOKEN'")
-        origin = headers.get("origin")
         unsafe = scope["type"] == "websocket" or scope.get("method") not in ("GET", "HEAD",
                                                                              "OPTIONS")
-        if unsafe and origin and origin != "null":
-            if urlsplit(origin).netloc.lower() != headers.get("host", "").lower():
-                return await self._deny(scope, receive, send, 403,
-                                        f"commands from another site ({origin}) are refused")
+        foreign = _foreign_origin(headers) if unsafe else None
+        if foreign is not None:
+            return await self._deny(scope, receive, send, 403, "commands from another site "
+                                    f"(Origin: {_short(foreign, 80)}) are refused")
         if from_query and scope["type"] == "http":
-            cookie = (f"{TOKEN_COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict"
-                      ).encode()
+            # URL-encoded: a token with ; , or spaces would otherwise end the cookie early.
+            cookie = (f"{TOKEN_COOKIE}={quote(self.token, safe='')}; Path=/; HttpOnly; "
+                      "SameSite=Strict").encode()
 
             async def send_with_cookie(message):
                 if message["type"] == "http.response.start":
@@ -347,9 +399,132 @@ class _Guard:
         return await self.app(scope, receive, send)
 
 
+async def _refuse_http(send, status: int, detail: str,
+                       extra: list[tuple[bytes, bytes]] = ()) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(body)).encode()),
+                            (b"connection", b"close"), *extra]})
+    await send({"type": "http.response.body", "body": body})
+
+
+class _BodyLimit:
+    """413 for a request body over ``limit`` bytes, before any of it is parsed.
+
+    A declared ``Content-Length`` over the limit is refused unread; a body
+    without one (chunked) is read only up to the limit, then refused, and a
+    body within it is handed on as it came.
+    """
+
+    def __init__(self, app, limit: int = MAX_BODY_BYTES) -> None:
+        self.app = app
+        self.limit = limit
+
+    def _too_large(self, send):
+        return _refuse_http(send, 413, f"request body over {self.limit} bytes is refused "
+                                       "(a command is a few dozen bytes)")
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        length = _headers(scope).get("content-length")
+        if length is not None:
+            if not length.isdigit() or int(length) > self.limit:
+                return await self._too_large(send)
+            return await self.app(scope, receive, send)
+        if scope.get("method") in ("GET", "HEAD", "OPTIONS"):
+            return await self.app(scope, receive, send)
+        chunks, size, more = [], 0, True
+        while more:
+            message = await receive()
+            if message["type"] != "http.request":
+                return  # the client went away
+            chunks.append(message.get("body", b""))
+            size += len(chunks[-1])
+            more = message.get("more_body", False)
+            if size > self.limit:
+                return await self._too_large(send)
+        whole = {"type": "http.request", "body": b"".join(chunks), "more_body": False}
+        handed = False
+
+        async def replay():
+            nonlocal handed
+            if not handed:
+                handed = True
+                return whole
+            return await receive()
+
+        return await self.app(scope, replay, send)
+
+
+class _Bucket:
+    """A token bucket: ``rate`` a second sustained, ``burst`` at once."""
+
+    def __init__(self, rate: float = COMMAND_RATE_HZ, burst: int = COMMAND_BURST) -> None:
+        self.rate, self.burst = float(rate), float(burst)
+        self.level = self.burst
+        self.t = time.monotonic()
+        self.refused = 0
+
+    def _fill(self) -> None:
+        now = time.monotonic()
+        self.level = min(self.burst, self.level + (now - self.t) * self.rate)
+        self.t = now
+
+    def take(self) -> bool:
+        self._fill()
+        if self.level >= 1.0:
+            self.level -= 1.0
+            return True
+        self.refused += 1
+        return False
+
+    def wait_s(self) -> float:
+        """How long until one command is allowed again, s."""
+        self._fill()
+        return max(0.0, (1.0 - self.level) / self.rate)
+
+
+#: Commands that are rate-limited over HTTP (the E-stop never is).
+_LIMITED_PATHS = {"/api/stick", "/api/target", "/api/heartbeat", "/api/reset", "/api/replay"}
+
+
+class _RateLimit:
+    """At most :data:`COMMAND_RATE_HZ` commands a second from each client address (HTTP).
+
+    Over it: 429 with ``Retry-After``, answered before the body is read. The
+    WebSocket keeps a bucket per connection (``ws_endpoint``).
+    """
+
+    def __init__(self, app, rate: float = COMMAND_RATE_HZ, burst: int = COMMAND_BURST) -> None:
+        self.app = app
+        self.rate, self.burst = rate, burst
+        self.buckets: dict[str, _Bucket] = {}
+        self.refused = 0
+
+    async def __call__(self, scope, receive, send) -> None:
+        if scope["type"] != "http" or scope.get("method") != "POST" or \
+                scope.get("path") not in _LIMITED_PATHS:
+            return await self.app(scope, receive, send)
+        client = (scope.get("client") or ("?", 0))[0]
+        bucket = self.buckets.get(client)
+        if bucket is None:
+            if len(self.buckets) > 1024:  # forget idle clients; the map cannot grow unbounded
+                self.buckets = {k: b for k, b in self.buckets.items() if b.wait_s() > 0}
+            bucket = self.buckets[client] = _Bucket(self.rate, self.burst)
+        if not bucket.take():
+            self.refused += 1
+            return await _refuse_http(
+                send, 429, f"more than {self.rate:g} commands a second from {client} "
+                           "(POST /api/estop is never limited)",
+                [(b"retry-after", b"1")])
+        return await self.app(scope, receive, send)
+
+
 # ---------------------------------------------------------------------- the app
 
-def create_app(session: Any, *, token: str | None = None,
+def create_app(session: Session, *, token: str | None = None,
                allowed_hosts: list[str] | None = None,
                stream_hz: float = DEFAULT_STREAM_HZ) -> FastAPI:
     """The FastAPI app serving ``session`` (started and stopped with the app's lifespan).
@@ -371,7 +546,9 @@ def create_app(session: Any, *, token: str | None = None,
             await broadcaster.stop()
             await asyncio.to_thread(session.stop)
 
-    app = FastAPI(title="softcath teleoperation", lifespan=lifespan, docs_url="/api/docs",
+    # No Swagger page: it loads its scripts from a CDN, which the page's own policy (and
+    # an offline bench) refuses. The schema is served; any OpenAPI viewer reads it.
+    app = FastAPI(title="softcath teleoperation", lifespan=lifespan, docs_url=None,
                   redoc_url=None, openapi_url="/api/openapi.json")
     app.state.session = session
     app.state.broadcaster = broadcaster
@@ -385,7 +562,7 @@ def create_app(session: Any, *, token: str | None = None,
 
     @app.exception_handler(InputError)
     async def _input(request: Request, exc: InputError):
-        return JSONResponse(status_code=422, content={"detail": str(exc)})
+        return JSONResponse(status_code=422, content={"detail": _short(str(exc), 300)})
 
     @app.exception_handler(CommandRefused)
     async def _refused(request: Request, exc: CommandRefused):
@@ -446,14 +623,16 @@ def create_app(session: Any, *, token: str | None = None,
         apply_command(session, "target", cmd)
         return _ok(session)
 
+    # E-stop and reset may wait for the device (or the control process): plain functions,
+    # which FastAPI runs in its thread pool, so the event loop keeps serving meanwhile.
     @app.post("/api/estop")
-    async def post_estop() -> dict[str, Any]:
+    def post_estop() -> dict[str, Any]:
         """Vent every muscle; set-points stay zero until reset."""
         apply_command(session, "estop", None)
         return _ok(session)
 
     @app.post("/api/reset")
-    async def post_reset() -> dict[str, Any]:
+    def post_reset() -> dict[str, Any]:
         """Clear the E-stop (or a vent on silence); the stick returns to centre."""
         apply_command(session, "reset", None)
         return _ok(session)
@@ -474,6 +653,7 @@ def create_app(session: Any, *, token: str | None = None,
     async def ws_endpoint(ws: WebSocket) -> None:
         await ws.accept()
         client = _Client(ws)
+        commands = _WsCommands(session, ws)
         sender: asyncio.Task | None = None
         try:
             workspace = await asyncio.to_thread(session.workspace)
@@ -482,10 +662,10 @@ def create_app(session: Any, *, token: str | None = None,
             broadcaster.add(client)
             sender = asyncio.get_running_loop().create_task(broadcaster.sender(client))
             while True:
-                text = await ws.receive_text()
-                reply = _handle_ws_message(session, text)
-                if reply is not None:
-                    await ws.send_text(json.dumps(reply, allow_nan=False))
+                message = await ws.receive()
+                if message["type"] == "websocket.disconnect":
+                    break
+                await commands.handle(message)
         except WebSocketDisconnect:
             pass  # the page went away; the silence rule takes care of the device
         except RuntimeError as exc:
@@ -493,51 +673,157 @@ def create_app(session: Any, *, token: str | None = None,
             if "close" not in str(exc).lower() and "disconnect" not in str(exc).lower():
                 raise
         finally:
+            commands.close()
             broadcaster.remove(client)
             if sender is not None:
                 sender.cancel()
                 with contextlib.suppress(asyncio.CancelledError, Exception):
                     await sender
 
+    app.add_middleware(_BodyLimit)
+    app.add_middleware(_RateLimit)
     app.add_middleware(_Guard, token=token)
     if allowed_hosts is not None:
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=allowed_hosts)
     return app
 
 
-def _handle_ws_message(session: Any, text: str) -> dict[str, Any] | None:
-    """Validate and run one WebSocket command; the reply (an error or a pong), or None."""
+def _error(status: int, detail: str, **extra: Any) -> dict[str, Any]:
+    return {"type": "error", "status": status, **extra, "detail": detail}
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+#: Commands a WebSocket client may send faster than the rate limit: the newest waits its turn.
+_COALESCED = ("stick", "target", "heartbeat")
+
+
+def _parse_ws_message(text: str) -> tuple[str, Any, BaseModel | dict[str, Any]] | dict[str, Any]:
+    """``(kind, id, checked body)`` of one WebSocket message, or the error reply.
+
+    Strict JSON (no NaN or Infinity), bounded nesting, and a short echo of
+    anything refused.
+    """
     try:
-        msg = json.loads(text)
-    except ValueError:
-        return {"type": "error", "status": 422, "detail": "message is not valid JSON"}
+        msg = json.loads(text, parse_constant=_no_constant)
+    except (ValueError, RecursionError) as exc:
+        why = str(exc) if isinstance(exc, ValueError) and "JSON allows" in str(exc) else \
+            "message is not valid JSON" if isinstance(exc, ValueError) else "nested too deeply"
+        return _error(422, f"message refused: {why}")
     if not isinstance(msg, dict) or not isinstance(msg.get("type"), str):
-        return {"type": "error", "status": 422,
-                "detail": "message must be a JSON object with a string 'type'"}
+        return _error(422, "message must be a JSON object with a string 'type'")
     kind = msg.pop("type")
     mid = msg.pop("id", None)
+    if not (mid is None or (isinstance(mid, str) and len(mid) <= 64)
+            or (isinstance(mid, (int, float)) and not isinstance(mid, bool)
+                and abs(mid) < 2**53)):
+        return _error(422, "id must be a string of at most 64 characters or a number")
     if kind == "ping":
-        return {"type": "pong", "id": mid, "t_ms": msg.get("t_ms"),
-                "server_ms": round(time.time() * 1e3, 3)}
+        t_ms = msg.get("t_ms")
+        ok = isinstance(t_ms, (int, float)) and not isinstance(t_ms, bool)
+        return kind, mid, {"t_ms": t_ms if ok else None}
     model = _WS_COMMANDS.get(kind)
     if model is None:
-        return {"type": "error", "status": 422, "id": mid, "command": kind,
-                "detail": f"unknown command type {kind!r}; choose one of "
-                          f"{', '.join([*_WS_COMMANDS, 'ping'])}"}
+        return _error(422, f"unknown command type {_short(repr(kind))}; choose one of "
+                           f"{', '.join([*_WS_COMMANDS, 'ping'])}", id=mid)
     try:
-        body = model.model_validate(msg)
-        apply_command(session, kind, body)
+        return kind, mid, model.model_validate(msg)
     except ValidationError as exc:
         errors = exc.errors()
-        return {"type": "error", "status": 422, "id": mid, "command": kind,
-                "detail": _reason(errors), "errors": _jsonable_errors(errors)}
+        return _error(422, _reason(errors), id=mid, command=kind,
+                      errors=_jsonable_errors(errors))
+
+
+def _run_command(session: Session, kind: str, mid: Any, body: Any) -> dict[str, Any] | None:
+    """Run one checked command; the reply (an error or an ack when an id was given), or None."""
+    try:
+        apply_command(session, kind, body)
     except InputError as exc:
-        return {"type": "error", "status": 422, "id": mid, "command": kind, "detail": str(exc)}
+        return _error(422, _short(str(exc), 300), id=mid, command=kind)
     except CommandRefused as exc:
-        return {"type": "error", "status": 409, "id": mid, "command": kind, "detail": str(exc)}
-    if mid is not None:
-        return {"type": "ack", "id": mid, "command": kind}
-    return None
+        return _error(409, str(exc), id=mid, command=kind)
+    except Exception as exc:  # noqa: BLE001 - the back-end failed: say so, keep the link
+        return _error(500, f"{kind} failed: {_short(str(exc), 200)}", id=mid, command=kind)
+    return None if mid is None else {"type": "ack", "id": mid, "command": kind}
+
+
+class _WsCommands:
+    """One WebSocket's commands: checked, rate-limited (:class:`_Bucket`), run.
+
+    Over the limit, the newest stick, target and heartbeat wait (one of each,
+    a newer one replaces it) and run as soon as the bucket allows, so the
+    last position a client sent is never lost; a reset over the limit gets an
+    error 429; an E-stop always runs at once and drops what waits (it came
+    first, and must not move the tip after a reset). Nothing a client sends
+    ends the connection: each bad message gets an error message.
+    """
+
+    def __init__(self, session: Session, ws: WebSocket) -> None:
+        self.session = session
+        self.ws = ws
+        self.bucket = _Bucket()
+        self.waiting: dict[str, tuple[Any, Any]] = {}
+        self._flush: asyncio.Task | None = None
+
+    async def reply(self, msg: dict[str, Any] | None) -> None:
+        if msg is not None:
+            await self.ws.send_text(json.dumps(msg, allow_nan=False))
+
+    async def handle(self, message: dict[str, Any]) -> None:
+        text = message.get("text")
+        if text is None:
+            return await self.reply(_error(422, "binary frames are not taken; send JSON text"))
+        try:
+            parsed = _parse_ws_message(text)
+            if isinstance(parsed, dict):
+                return await self.reply(parsed)
+            kind, mid, body = parsed
+            if kind == "ping":
+                return await self.reply({"type": "pong", "id": mid, "t_ms": body["t_ms"],
+                                         "server_ms": round(time.time() * 1e3, 3)})
+            if kind in ("estop", "reset"):
+                self.waiting.clear()
+                if kind == "reset" and not self.bucket.take():
+                    return await self.reply(_error(
+                        429, f"more than {COMMAND_RATE_HZ:g} commands a second: reset refused, "
+                             "send it again", id=mid, command=kind))
+                # May wait for the device (or the control process): off the event loop.
+                return await self.reply(await asyncio.to_thread(_run_command, self.session,
+                                                                kind, mid, body))
+            if kind in _COALESCED and (self.waiting or not self.bucket.take()):
+                self.waiting.pop(kind, None)
+                self.waiting[kind] = (mid, body)  # the newest, in the order sent
+                if self._flush is None:
+                    self._flush = asyncio.get_running_loop().create_task(self._run_waiting())
+                return None
+            if kind not in _COALESCED and not self.bucket.take():
+                return await self.reply(_error(429, f"more than {COMMAND_RATE_HZ:g} commands "
+                                                    "a second", id=mid, command=kind))
+            return await self.reply(_run_command(self.session, kind, mid, body))
+        except (WebSocketDisconnect, RuntimeError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - one bad message must not end the link
+            return await self.reply(_error(500, f"message not handled: {type(exc).__name__}"))
+
+    async def _run_waiting(self) -> None:
+        try:
+            while self.waiting:
+                await asyncio.sleep(self.bucket.wait_s())
+                if not self.waiting or not self.bucket.take():
+                    continue
+                kind = next(iter(self.waiting))
+                mid, body = self.waiting.pop(kind)
+                with contextlib.suppress(Exception):
+                    await self.reply(_run_command(self.session, kind, mid, body))
+        finally:
+            self._flush = None
+
+    def close(self) -> None:
+        self.waiting.clear()
+        if self._flush is not None:
+            self._flush.cancel()
 
 
 # ---------------------------------------------------------------------- running it
@@ -550,9 +836,12 @@ def bind_socket(host: str, port: int) -> socket.socket:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except socket.gaierror as exc:
         raise InputError(f"--host {host!r} is not an address of this machine: {exc}") from None
-    family, _, _, _, addr = infos[0]
-    sock = socket.socket(family, socket.SOCK_STREAM)
+    family, _, proto, _, addr = infos[0]
+    # proto IPPROTO_TCP, not 0: asyncio sets TCP_NODELAY only on sockets that say they are
+    # TCP, and without it every keep-alive reply waits ~40 ms for a delayed ACK (Nagle).
+    sock = socket.socket(family, socket.SOCK_STREAM, proto or socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # Linux: accepted ones inherit
     try:
         sock.bind(addr)
     except OSError as exc:
@@ -570,14 +859,16 @@ def url_of(sock: socket.socket, host: str, token: str | None = None) -> str:
     shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
     if ":" in shown and not shown.startswith("["):
         shown = f"[{shown}]"
-    return f"http://{shown}:{port}/" + (f"?token={token}" if token else "")
+    # Encoded: a token with & # ; or spaces would otherwise cut the address short.
+    return f"http://{shown}:{port}/" + (f"?token={quote(token, safe='')}" if token else "")
 
 
 def _uvicorn_server(app: FastAPI):
     import uvicorn
 
     config = uvicorn.Config(app, log_level="warning", lifespan="on",
-                            timeout_graceful_shutdown=2, access_log=False)
+                            timeout_graceful_shutdown=2, access_log=False,
+                            ws_max_size=MAX_WS_MESSAGE_BYTES)
     return uvicorn.Server(config)
 
 

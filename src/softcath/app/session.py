@@ -16,16 +16,21 @@ the page needs around it:
   ``set_pressures`` returned with the set-points of the first step that used it.
 
 The loop runs in its own thread; commands arrive from the web server's
-threads. Everything shared is guarded by one lock.
+threads. Everything shared is guarded by one lock. ``softcath teleop`` runs
+the whole session in a process of its own
+(:class:`softcath.app.control_process.SessionProcess`), so that no request
+can hold the loop; :class:`Session` is what the web server needs of either,
+and of a replay.
 """
 
 from __future__ import annotations
 
 import collections
+import logging
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -35,13 +40,70 @@ from ..errors import CommandRefused, InputError, check_range
 from ..hardware.backend import BackendState, PressureBackend
 from .state import design_summary, empty_state, state_dict, workspace_dict
 
-__all__ = ["TeleopSession", "percentiles_ms", "DEFAULT_SILENCE_S"]
+__all__ = ["Session", "TeleopSession", "percentiles_ms", "check_target_mm",
+           "target_limit_mm", "DEFAULT_SILENCE_S"]
+
+_log = logging.getLogger(__name__)
 
 #: Vent after this long without a command or heartbeat (s); the page beats every 0.1 s.
 DEFAULT_SILENCE_S = 1.0
 
 #: A step older than this means the loop has stalled: the page shows the link as lost.
 STALE_AFTER_S = 0.5
+
+
+class Session(Protocol):
+    """What the web server (``softcath.app.server.create_app``) needs of a session.
+
+    A live :class:`TeleopSession`, the same in its own process
+    (``softcath.app.control_process.SessionProcess``) and a replay
+    (``softcath.app.replay.ReplaySession``) all are one. Commands raise
+    :class:`~softcath.errors.InputError` (bad value) or :class:`CommandRefused`.
+    """
+
+    mode: str
+
+    def start(self) -> None: ...
+    def stop(self) -> None: ...
+    def state(self) -> dict[str, Any]: ...
+    def config(self) -> dict[str, Any]: ...
+    def workspace(self) -> dict[str, Any] | None: ...
+    def stats(self) -> dict[str, Any]: ...
+    def stick(self, x: int, y: int, t_ms: float | None = None) -> None: ...
+    def target(self, x_mm: float, y_mm: float) -> None: ...
+    def estop(self) -> None: ...
+    def reset(self) -> None: ...
+    def heartbeat(self) -> None: ...
+    def replay_control(self, action: str, time_s: float | None = None,
+                       speed: float | None = None) -> None: ...
+
+
+def target_limit_mm(design: EndEffectorDesign) -> float:
+    """Largest |x| or |y| a target may have (mm): the end-effector's length.
+
+    The tip cannot move sideways farther than the end-effector is long;
+    targets between the hexagon and this bound are moved onto the hexagon by
+    the loop (Fig. 25) and reported as ``clamped``.
+    """
+    return max(design.backbone_length, design.beam_length) * 1e3
+
+
+def check_target_mm(x_mm: float, y_mm: float, limit_mm: float) -> tuple[float, float]:
+    """A front-view target (mm) checked against +-``limit_mm``; InputError otherwise."""
+    for name, v in (("x_mm", x_mm), ("y_mm", y_mm)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"target {name} must be a number of mm, got {str(v)[:40]!r}")
+        check_range(f"target {name}", v, "mm", -limit_mm, limit_mm)
+    return float(x_mm), float(y_mm)
+
+
+def check_stick_command(x: int, y: int, t_ms: float | None) -> tuple[int, int, float | None]:
+    """A stick command checked: (x, y) in stick units, the client's event time in s or None."""
+    x, y = check_stick(x, y)
+    if t_ms is None:
+        return x, y, None
+    check_range("t_ms", t_ms, "ms", 0.0)
+    return x, y, float(t_ms) / 1e3
 
 
 def percentiles_ms(samples_s, qs=(50, 95, 99)) -> dict[str, float | int | None]:
@@ -136,6 +198,8 @@ class TeleopSession:
         self._armed = False
         self._vent_reason: str | None = None
         self._silence_vents = 0
+        self._silence_errors = 0
+        self._silence_last_error: str | None = None
         self._pending_stick: tuple[int, int, float | None, float] | None = None
         self._lat_event: collections.deque = collections.deque(maxlen=5000)
         self._lat_receive: collections.deque = collections.deque(maxlen=5000)
@@ -177,11 +241,24 @@ class TeleopSession:
         try:
             try:
                 self.loop.estop()  # leave nothing pressurized behind
+                self._wait_for_vented_step()
             finally:
                 self.loop.stop()  # re-raises an error that ended the loop's thread
         finally:
             self._watchdog.join(timeout=2.0)
             self._close_backend()
+
+    def _wait_for_vented_step(self, timeout_s: float = 0.5) -> None:
+        """Let the loop run until a step shows the vent, so that the recording ends with it."""
+        with self._lock:
+            seen = self._steps
+        deadline = time.monotonic() + timeout_s
+        while getattr(self.loop, "running", False) and time.monotonic() < deadline:
+            with self._lock:
+                rec, steps = self._latest, self._steps
+            if steps > seen and rec is not None and rec.estop:
+                return
+            time.sleep(min(0.005, 1.0 / self.rate_hz))
 
     def _close_backend(self) -> None:
         if self._closed:  # stop() may come from the server's shut-down and from the CLI
@@ -203,7 +280,10 @@ class TeleopSession:
             self._steps += 1
             pending = self._pending_stick
             stick = rec.stick
-            if pending is not None and stick is not None and \
+            if pending is not None and rec.estop:
+                # Nothing reaches the valves during an E-stop: no latency to measure.
+                self._pending_stick = None
+            elif pending is not None and stick is not None and \
                     (int(stick[0]), int(stick[1])) == pending[:2]:
                 sent = self._backend.last_set_wall or now
                 if pending[2] is not None:
@@ -214,22 +294,37 @@ class TeleopSession:
             self.recorder.record(rec)
 
     def _watch(self) -> None:
+        """The silence watchdog's thread: nothing may end it but :meth:`stop`."""
         period = min(0.05, self.silence_s / 4)
         while not self._stop.wait(period):
-            with self._lock:
-                due = (self._armed and self._last_command_mono is not None
-                       and time.monotonic() - self._last_command_mono > self.silence_s)
-            if due:
-                self._vent("silence", f"no command for {self.silence_s:g} s")
+            try:
+                self._check_silence()
+            except Exception as exc:  # noqa: BLE001 - the rule must outlive any failure
+                # Still armed: the vent is tried again next period until it goes through.
+                with self._lock:
+                    self._silence_errors += 1
+                    self._silence_last_error = f"{type(exc).__name__}: {exc}"[:200]
+                _log.warning("vent on silence failed (retrying): %s", exc)
+
+    def _check_silence(self) -> None:
+        with self._lock:
+            due = (self._armed and self._last_command_mono is not None
+                   and time.monotonic() - self._last_command_mono > self.silence_s)
+        if due:
+            self._vent("silence", f"no command for {self.silence_s:g} s")
 
     def _vent(self, reason: str, detail: str) -> None:
         with self._lock:
-            self._armed = False
             self._vent_reason = reason
+        # The loop's reset() recentres the target, so the tip does not jump back afterwards.
+        # The loop stops sending set-points before it asks the back-end to vent, so even a
+        # failing back-end gets no more pressure from here; the exception (if any) goes on
+        # with the silence rule still armed, and the watchdog tries again.
+        self.loop.estop()
+        with self._lock:
+            self._armed = False
             if reason == "silence":
                 self._silence_vents += 1
-        # The loop's reset() recentres the target, so the tip does not jump back afterwards.
-        self.loop.estop()
         if self.recorder is not None:
             self.recorder.event("vent" if reason == "silence" else "estop", detail)
 
@@ -246,34 +341,23 @@ class TeleopSession:
         ``t_ms`` is the client's wall-clock time of the stick event (ms since
         the epoch); it only feeds the latency figure.
         """
-        x, y = check_stick(x, y)
-        t_client = None
-        if t_ms is not None:
-            check_range("t_ms", t_ms, "ms", 0.0)
-            t_client = float(t_ms) / 1e3
+        x, y, t_client = check_stick_command(x, y, t_ms)
         self._touch(arm=True)
         with self._lock:
-            self._pending_stick = (x, y, t_client, time.time())
+            # Timed only when it can reach the valves (not during an E-stop or a vent).
+            vented = self._vent_reason is not None
+            self._pending_stick = None if vented else (x, y, t_client, time.time())
         self.loop.set_stick(x, y)
 
     def target_limit_mm(self) -> float:
-        """Largest |x| or |y| a target may have (mm): the end-effector's length.
-
-        The tip cannot move sideways farther than the end-effector is long;
-        targets between the hexagon and this bound are moved onto the hexagon
-        by the loop (Fig. 25) and reported as ``clamped``.
-        """
-        return max(self.design.backbone_length, self.design.beam_length) * 1e3
+        """Largest |x| or |y| a target may have (mm); see :func:`target_limit_mm`."""
+        return target_limit_mm(self.design)
 
     def target(self, x_mm: float, y_mm: float) -> None:
         """Ask for a tip target in the front view, in mm."""
-        lim = self.target_limit_mm()
-        for name, v in (("x_mm", x_mm), ("y_mm", y_mm)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise InputError(f"target {name} must be a number of mm, got {v!r}")
-            check_range(f"target {name}", v, "mm", -lim, lim)
+        x_mm, y_mm = check_target_mm(x_mm, y_mm, self.target_limit_mm())
         self._touch(arm=True)
-        self.loop.set_target(float(x_mm) * 1e-3, float(y_mm) * 1e-3)
+        self.loop.set_target(x_mm * 1e-3, y_mm * 1e-3)
 
     def estop(self) -> None:
         """Vent every muscle now; set-points stay zero until :meth:`reset`."""
@@ -338,6 +422,7 @@ class TeleopSession:
             lat_e = list(self._lat_event)
             lat_r = list(self._lat_receive)
             vents = self._silence_vents
+            vent_errors, vent_error = self._silence_errors, self._silence_last_error
         elapsed = None if self._started_mono is None else time.monotonic() - self._started_mono
         loop_stats = None
         if hasattr(self.loop, "stats"):
@@ -356,6 +441,8 @@ class TeleopSession:
             "stick_event_to_setpoint": percentiles_ms(lat_e),
             "stick_receive_to_setpoint": percentiles_ms(lat_r),
             "silence_vents": vents,
+            "silence_vent_errors": vent_errors,
+            "silence_last_error": vent_error,
             "recording": None if self.recorder is None else self.recorder.stats(),
             "loop": loop_stats,
         }

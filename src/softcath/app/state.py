@@ -56,12 +56,23 @@ def state_dict(rec: Any, *, step: int, backend: str, link_fresh: bool = True,
 
     ``link_fresh`` is False when the loop has stopped producing steps; the
     page then shows the link as lost even if the last step said it was up.
+
+    What the page shows is what the back-end reports, not what the host sent:
+    ``pressures_kpa`` are the set-points the back-end (for a board or simavr,
+    the firmware) says it holds, ``estop`` is its own E-stop state. The host's
+    side is beside it: ``sent_kpa`` (what the loop last sent) and
+    ``estop_pending`` (the host asserts an E-stop the back-end does not yet
+    report). A record without the reported fields (an older recording) shows
+    what was sent.
     """
     link_ok = bool(rec.link_ok) and link_fresh
     sector = getattr(rec, "sector", None)
     bb = getattr(rec, "backbone_m", None)
     pred = getattr(rec, "predicted_tip_m", None)
     stick = rec.stick
+    reported_sp = getattr(rec, "reported_setpoints_pa", None)
+    reported_estop = getattr(rec, "reported_estop", None)
+    estop = bool(rec.estop) if reported_estop is None else bool(reported_estop)
     return {
         "time_s": round(float(rec.time_s), 6),
         "step": int(step),
@@ -69,14 +80,16 @@ def state_dict(rec: Any, *, step: int, backend: str, link_fresh: bool = True,
         "stick": None if stick is None else [int(stick[0]), int(stick[1])],
         "target_mm": _clean(_mm(rec.target_m)),
         "reached_mm": _clean(_mm(rec.reached_m)),
-        "pressures_kpa": _clean(_kpa(rec.setpoints_pa)),
+        "pressures_kpa": _clean(_kpa(rec.setpoints_pa if reported_sp is None else reported_sp)),
+        "sent_kpa": _clean(_kpa(rec.setpoints_pa)),
         "measured_kpa": _clean(_kpa(rec.measured_pa)),
         "tip_mm": _clean(_mm(rec.tip_m)),
         "predicted_tip_mm": [None, None, None] if pred is None else _clean(_mm(pred)),
         "backbone_mm": [] if bb is None else _clean(_mm(bb)),
         "clamped": bool(rec.clamped),
         "sector": None if sector is None else int(sector),
-        "estop": bool(rec.estop),
+        "estop": estop,
+        "estop_pending": bool(rec.estop) and not estop,
         "backend": backend,
         "link": "ok" if link_ok else "lost",
         "age_s": round(float(age_s), 3),
@@ -88,10 +101,10 @@ def empty_state(backend: str) -> dict[str, Any]:
     """The state before the loop's first step: nothing known, link not yet up."""
     nan2, nan3 = [None, None], [None, None, None]
     return {"time_s": 0.0, "step": -1, "stick": None, "target_mm": nan2,
-            "reached_mm": nan2, "pressures_kpa": nan3, "measured_kpa": nan3,
+            "reached_mm": nan2, "pressures_kpa": nan3, "sent_kpa": nan3, "measured_kpa": nan3,
             "tip_mm": nan3, "predicted_tip_mm": nan3, "backbone_mm": [], "clamped": False,
-            "sector": None,
-            "estop": False, "backend": backend, "link": "lost", "age_s": 0.0,
+            "sector": None, "estop": False, "estop_pending": False, "backend": backend,
+            "link": "lost", "age_s": 0.0,
             "flags": ["no-step-yet"]}
 
 

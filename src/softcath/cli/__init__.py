@@ -13,6 +13,7 @@ Exit status: 0 on success, 2 on bad input (one line on stderr, no traceback),
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from ._common import ArgumentParser, run_handler
@@ -53,6 +54,9 @@ def build_parser() -> ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # What softcath writes (recordings, exports, designs, plots) is the operator's, not
+    # every user's on the machine: at most rw-r----- (0640), tighter if the umask says so.
+    os.umask(os.umask(0o027) | 0o027)
     parser = build_parser()
     argv = sys.argv[1:] if argv is None else argv
     if not argv:  # a bare `softcath`: show what it can do rather than one usage error

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
+from pathlib import Path
 
 from ..errors import InputError, check_range
 from ._common import Output, add_command, format_table, load_design_arg
@@ -12,6 +14,9 @@ from ._common import Output, add_command, format_table, load_design_arg
 __all__ = ["register"]
 
 _LOOPBACK_HOSTS = ["127.0.0.1", "localhost", "::1", "[::1]"]
+
+#: The token from the environment (an argument is visible to every user in ``ps``).
+TOKEN_ENV = "SOFTCATH_TOKEN"
 
 
 def register(sub) -> None:
@@ -61,15 +66,38 @@ def _server_flags(p: argparse.ArgumentParser) -> None:
                    help="address to listen on (default 127.0.0.1; any other needs --token)")
     p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0: any free)")
     p.add_argument("--token", default=None, metavar="T",
-                   help="require this token (>= 8 characters) on every request and WebSocket")
+                   help="require this token (>= 8 characters) on every request and WebSocket "
+                        f"(visible in ps: prefer --token-file or ${TOKEN_ENV})")
+    p.add_argument("--token-file", default=None, metavar="FILE",
+                   help="read the token from the first line of this file")
     p.add_argument("--stream-hz", type=float, default=None, metavar="HZ",
                    help="state frames per second sent to each page (default 60)")
+
+
+def _resolve_token(args) -> None:
+    """``args.token`` from --token, --token-file or $SOFTCATH_TOKEN (in that order)."""
+    if args.token is not None and args.token_file is not None:
+        raise InputError("give --token or --token-file, not both")
+    if args.token_file is not None:
+        path = Path(args.token_file)
+        try:
+            lines = path.read_text(encoding="utf-8").splitlines()
+        except (OSError, UnicodeDecodeError) as exc:
+            why = getattr(exc, "strerror", None) or "not UTF-8 text"
+            raise InputError(f"--token-file {str(path)!r} cannot be read: {why}") from None
+        args.token = lines[0].strip() if lines else ""
+        if not args.token:
+            raise InputError(f"--token-file {str(path)!r} is empty; put the token on its "
+                             "first line")
+    elif args.token is None and os.environ.get(TOKEN_ENV):
+        args.token = os.environ[TOKEN_ENV].strip()
 
 
 def _check_access(args) -> list[str] | None:
     """The host rule: loopback by default; anything else only with a token."""
     from ..app.server import is_loopback
 
+    _resolve_token(args)
     if args.token is not None and len(args.token) < 8:
         raise InputError("--token must be at least 8 characters")
     if not is_loopback(args.host):
@@ -106,9 +134,8 @@ def _stream_hz(args) -> float:
 
 
 def _teleop(args) -> Output:
-    from ..app.server import bind_socket, create_app
-    from ..app.session import DEFAULT_SILENCE_S, TeleopSession
-    from ..hardware import open_backend
+    from ..app.server import bind_socket
+    from ..app.session import DEFAULT_SILENCE_S
 
     design = load_design_arg(args)
     check_range("--rate-hz", args.rate_hz, "Hz", 0.0, 2000.0, low_open=True)
@@ -120,36 +147,29 @@ def _teleop(args) -> Output:
     # port in use is reported at once.
     sock = bind_socket(args.host, args.port)
     try:
-        return _teleop_serve(args, design, silence, allowed, stream_hz, sock,
-                             create_app, TeleopSession, open_backend)
+        return _teleop_serve(args, design, silence, allowed, stream_hz, sock)
     finally:
         sock.close()
 
 
-def _teleop_serve(args, design, silence, allowed, stream_hz, sock, create_app, TeleopSession,
-                  open_backend) -> Output:
-    recorder = None
-    if args.record is not None:  # an empty name is refused by the recorder, never ignored
-        from ..store import Recorder
+def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
+    from ..app.control_process import SessionProcess, SessionSpec
+    from ..app.server import create_app
 
-        recorder = Recorder(args.record, backend=args.backend, rate_hz=args.rate_hz,
-                            design=design)
+    # The loop, its back-end and the recording live in a process of their own: no
+    # request to this one can hold the loop (softcath.app.control_process).
+    session = SessionProcess(SessionSpec(design, backend=args.backend, rate_hz=args.rate_hz,
+                                         method=args.method, silence_s=silence,
+                                         record=args.record))
     try:
-        backend = open_backend(args.backend, design)
+        app = create_app(session, token=args.token, allowed_hosts=allowed,
+                         stream_hz=stream_hz)
+        # Started before the address is printed: whoever opens it finds the loop running
+        # (start-up, the pose process and the first tick, can take seconds).
+        session.start()
     except BaseException:
-        if recorder is not None:
-            recorder.close()
+        session.stop()
         raise
-    try:
-        session = TeleopSession(design, backend, backend_name=args.backend,
-                                rate_hz=args.rate_hz, method=args.method, silence_s=silence,
-                                recorder=recorder)
-    except BaseException:
-        backend.close()
-        if recorder is not None:
-            recorder.close()
-        raise
-    app = create_app(session, token=args.token, allowed_hosts=allowed, stream_hz=stream_hz)
     try:
         elapsed = _run(app, args, "teleop", sock)
     finally:
@@ -164,13 +184,12 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock, create_app, T
     p95 = stats["stick_event_to_setpoint"]["p95_ms"]
     if p95 is not None:
         rows.append(("stick -> set-point p95 (ms)", p95))
-    if recorder is not None:
-        rec_stats = recorder.stats()  # after close: the final counts
-        data["recording"] = rec_stats
-        rows.append(("recorded to", str(recorder.path)))
+    rec_stats = stats.get("recording")  # the control process's final counts, after close
+    if rec_stats:
+        rows.append(("recorded to", str(rec_stats.get("path", args.record))))
         rows.append(("rows written", rec_stats["rows_written"]))
         rows.append(("rows dropped", rec_stats["rows_dropped"]))
-        if rec_stats["error"]:
+        if rec_stats.get("error"):
             rows.append(("recording problem", rec_stats["error"]))
     return Output(data, format_table(rows))
 

@@ -102,6 +102,11 @@ class StepRecord:
             a tick run by :meth:`ControlLoop.step` directly).
         pose_pressures_pa: (3,) the measured pressures tip_m and backbone_m
             were computed at (the latest pose; see the module docstring), Pa.
+        reported_setpoints_pa: (3,) the set-points the back-end reports it holds
+            (for a board or simavr, the firmware's own), Pa; NaN when the read
+            failed; None for a record made without it.
+        reported_estop: the back-end reports that it is E-stopped (vented); None
+            when the read failed or the record was made without it.
     """
 
     index: int
@@ -123,6 +128,8 @@ class StepRecord:
     compute_s: float
     lateness_s: float
     pose_pressures_pa: np.ndarray
+    reported_setpoints_pa: np.ndarray | None = None
+    reported_estop: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -343,9 +350,11 @@ class ControlLoop:
         except BackendError:
             flags.append("backend_error")
             link_ok = False
+        reported_sp, reported_estop = np.full(3, np.nan), None
         try:
             state = self.backend.read()
             measured = np.asarray(state.measured_pa, float)
+            reported_sp, reported_estop = np.asarray(state.setpoints_pa, float), bool(state.estop)
             link_ok = link_ok and state.link_ok
             estopped = estopped or state.estop
             flags.extend(state.faults)
@@ -388,7 +397,8 @@ class ControlLoop:
             setpoints_pa=setpoints, measured_pa=measured, tip_m=tip, backbone_m=backbone,
             predicted_tip_m=np.asarray(ik.predicted_tip_m), estop=estopped, link_ok=link_ok,
             flags=tuple(flags), compute_s=compute, lateness_s=lateness_s,
-            pose_pressures_pa=pose_p)
+            pose_pressures_pa=pose_p, reported_setpoints_pa=reported_sp,
+            reported_estop=reported_estop)
         with self._latest_lock:
             self._latest = record
         if self.on_step is not None:

@@ -20,6 +20,7 @@ process competes for the processor.
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -82,9 +83,13 @@ class PoseProcess:
         parent_sock, child_sock = socket.socketpair()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        # Its own process group: a Ctrl-C in the terminal goes to the whole foreground
+        # group, and a child still importing would die of it with a traceback; the
+        # parent ends this process (close), or it ends when the parent's socket closes.
         self._proc = subprocess.Popen(
             [sys.executable, "-c", _CHILD, str(child_sock.fileno()), repr(float(rate_hz))],
-            pass_fds=(child_sock.fileno(),), env=env, stdin=subprocess.DEVNULL)
+            pass_fds=(child_sock.fileno(),), env=env, stdin=subprocess.DEVNULL,
+            process_group=0)
         child_sock.close()
         self._conn = Connection(parent_sock.detach())
         self._conn.send(forward)
@@ -173,6 +178,7 @@ class PoseProcess:
 
 def _child_main() -> None:
     """Entry of the child interpreter: ``argv`` = [.., socket fd, rate]."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops this process
     try:
         os.nice(5)  # the display can wait; the control loop and everyone else first
     except OSError:
