@@ -167,8 +167,11 @@ def test_teleop_command_end_to_end(tmp_path):
         wait_for(lambda: httpx.get(url + "api/state").json()["step"] >= 0, timeout=60)
         assert httpx.post(url + "api/stick", json={"x": 0, "y": 400}).status_code == 200
         # The tip follows the measured pressures (forward kinematics of the real model).
-        st = wait_for(lambda: (s := httpx.get(url + "api/state").json())["tip_mm"][0]
-                      is not None and math_hypot(s["tip_mm"]) > 1.0 and s, timeout=20)
+        # A script must keep the silence rule quiet (docs/teleop.md): a heartbeat a poll.
+        st = wait_for(lambda: httpx.post(url + "api/heartbeat").status_code == 200
+                      and (s := httpx.get(url + "api/state").json())["tip_mm"][0]
+                      is not None and math_hypot(s["tip_mm"]) > 1.0 and s, timeout=20,
+                      interval=0.1)
         assert max(st["measured_kpa"]) > 100 and max(st["pressures_kpa"]) <= 827.0
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
