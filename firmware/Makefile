@@ -6,9 +6,17 @@
 #   libfwcore.so            the firmware's logic compiled for the host (ctypes)
 #   test_fw                 host unit tests of that logic (run: make check)
 #   softcath-harness        libsimavr co-simulation harness (../harness)
-# `make flash PORT=/dev/ttyACM0` writes softcath.hex through the Mega's bootloader.
+# `make flash PORT=/dev/ttyACM0` writes softcath.hex through the Mega's bootloader
+# (avrdude, STK500v2 at 115200 baud) and verifies it.
+# `make BAUD=115200` builds the fallback link rate into build-115200/ (flash it
+# with `make flash BAUD=115200 PORT=...`; the host then needs --baud 115200).
 
+BAUD    ?= 500000
+ifeq ($(BAUD),500000)
 BUILD   ?= build
+else
+BUILD   ?= build-$(BAUD)
+endif
 MCU     := atmega2560
 F_CPU   := 16000000UL
 AVRCC   ?= avr-gcc
@@ -20,8 +28,8 @@ AVRDUDE ?= avrdude
 
 CORE_SRC := src/fw_core.c src/proto.c
 AVR_SRC  := src/main.c $(CORE_SRC)
-HDR      := src/fw_core.h src/proto.h src/crc_table.inc
-AVRFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 -flto -std=gnu99 -Wall -Wextra -Werror \
+HDR      := src/fw_core.h src/proto.h src/crc_table.inc src/pins.h
+AVRFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DFW_BAUD=$(BAUD)UL -O2 -flto -std=gnu99 -Wall -Wextra -Werror \
             -ffunction-sections -fdata-sections -Wl,--gc-sections
 HOSTFLAGS := -O2 -std=gnu99 -Wall -Wextra -Werror -Isrc
 
@@ -54,8 +62,8 @@ $(BUILD)/libfwcore.so: $(CORE_SRC) $(HDR) | $(BUILD)
 $(BUILD)/test_fw: test/test_fw.c $(CORE_SRC) $(HDR) | $(BUILD)
 	$(HOSTCC) $(HOSTFLAGS) -o $@ test/test_fw.c $(CORE_SRC)
 
-$(BUILD)/softcath-harness: ../harness/softcath_harness.c | $(BUILD)
-	$(HOSTCC) -O2 -std=gnu99 -Wall -Wextra $(SIMAVR_CFLAGS) -o $@ $< $(SIMAVR_LIBS)
+$(BUILD)/softcath-harness: ../harness/softcath_harness.c src/pins.h | $(BUILD)
+	$(HOSTCC) -O2 -std=gnu99 -Wall -Wextra -Isrc $(SIMAVR_CFLAGS) -o $@ $< $(SIMAVR_LIBS)
 
 check: $(BUILD)/test_fw
 	./$(BUILD)/test_fw test/protocol_vectors.txt
@@ -64,7 +72,9 @@ size: $(BUILD)/softcath.elf
 	$(AVRSIZE) -C --mcu=$(MCU) $<
 
 # The Mega 2560's bootloader speaks STK500v2 at 115200 baud; avrdude resets the
-# board by toggling DTR when it opens the port.
+# board by toggling DTR when it opens the port, writes, then reads back and
+# compares (it fails on a mismatch). -D: the bootloader erases each page as it
+# writes it, and a chip erase would not work through it.
 flash: $(BUILD)/softcath.hex
 	$(AVRDUDE) -p m2560 -c wiring -P $(PORT) -b 115200 -D -U flash:w:$<:i
 

@@ -2,8 +2,24 @@
  * softcath-harness: run the real firmware ELF in simavr and couple it to a
  * plant model that lives in another process (softcath.hardware.simavr).
  *
- *   softcath-harness --elf FILE --ctl-fd N [--paced SPEED] [--period-us US]
- *                    [--profile FILE] [-v]
+ *   softcath-harness --ctl-fd N [--elf FILE] [--boot HEX] [--flash-in BIN]
+ *                    [--flash-out BIN] [--auto-reset] [--paced SPEED]
+ *                    [--period-us US] [--profile FILE] [-v]
+ *
+ * - --elf loads the application into flash (from address 0), as a programmer
+ *   would; --flash-in loads a whole raw flash image instead (what an earlier
+ *   run saved with --flash-out at its exit).
+ * - --boot HEX puts a bootloader (Intel hex, e.g. the Arduino Mega's stock
+ *   stk500v2) at its address and starts the core there at every reset, as a
+ *   Mega's BOOTRST fuse does; that bootloader then programs the flash through
+ *   USART0 with SPM, exactly as on the board.
+ * - --auto-reset resets the chip whenever a program opens the pty (the line
+ *   discipline reports the flush that opening does), as a Mega's DTR line
+ *   does through its 100 nF capacitor; CMD flags reset it on cue (external
+ *   reset, brown-out) in lockstep runs.
+ * - Valve pins follow the pin table (firmware/src/pins.h): a pin that is no
+ *   output leaves the driver's input to its pull resistor (fill shut, bleed
+ *   open); a plain output drives its level; a compare output its duty.
  *
  * - USART0 is exposed as a pseudo-terminal; its name is the first thing sent
  *   on the control channel, and the host opens it with pyserial exactly as it
@@ -32,6 +48,7 @@
 #include <poll.h>
 #include <pty.h>
 #include <signal.h>
+#include <sys/ioctl.h>
 #include <sys/prctl.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -51,11 +68,16 @@
 #include <sim_time.h>
 #include <avr_uart.h>
 #include <avr_adc.h>
+#include <sim_hex.h>
+
+#include "pins.h"
 
 #define HELLO_MAGIC 0x31484353u /* "SCH1" */
 #define STATE_MAGIC 0x54415453u /* "STAT" */
 #define CMD_MAGIC   0x444E4D43u /* "CMND" */
 #define CMD_QUIT    0x0001u
+#define CMD_RESET_EXTERNAL 0x0002u /* pulse RESET (what DTR does through its capacitor) */
+#define CMD_RESET_BROWNOUT 0x0004u /* supply dipped below the BOD level and came back */
 #define NO_WAIT     0xFFFFFFFFu
 
 #pragma pack(push, 1)
@@ -76,6 +98,8 @@ struct state_rec {
     uint8_t mcu_state;        /* simavr cpu_* state */
     uint8_t resets;           /* resets seen (e.g. by the AVR watchdog) */
     uint16_t dropped;         /* bytes dropped between the pty and the USART */
+    uint32_t uart_baud;       /* USART0 rate the chip has set (UBRR0, U2X0), baud */
+    uint32_t pc;              /* program counter (bytes) at the end of the period */
 };
 struct cmd_rec {
     uint32_t magic;
@@ -236,6 +260,12 @@ static int read_all(int fd, void *buf, size_t len)
     return 1;
 }
 
+/* The pty master is in packet mode: every read starts with a status byte,
+ * 0 before data, else flags alone. TIOCPKT_FLUSHREAD comes when the program
+ * on the other side flushes its input, which pyserial and avrdude do when
+ * they open the port: with --auto-reset that is the DTR pulse of a Mega. */
+static int auto_reset, reset_requested;
+
 static void pty_read_available(int timeout_ms)
 {
     struct pollfd pfd = { .fd = pty_master, .events = POLLIN };
@@ -245,16 +275,21 @@ static void pty_read_available(int timeout_ms)
         size_t space = (rxq_tail + QSIZE - rxq_head - 1) % QSIZE;
         if (space == 0)
             break;
-        uint8_t tmp[512];
-        size_t want = space < sizeof tmp ? space : sizeof tmp;
+        uint8_t tmp[513];
+        size_t want = (space < sizeof tmp - 1 ? space : sizeof tmp - 1) + 1;
         ssize_t n = read(pty_master, tmp, want);
         if (n <= 0)
             break; /* EAGAIN, or EIO while no one has the slave open */
-        for (ssize_t i = 0; i < n; i++) {
+        if (tmp[0] != TIOCPKT_DATA) {
+            if ((tmp[0] & TIOCPKT_FLUSHREAD) && auto_reset)
+                reset_requested = 1;
+            continue;
+        }
+        for (ssize_t i = 1; i < n; i++) {
             rxq[rxq_head] = tmp[i];
             rxq_head = (rxq_head + 1) % QSIZE;
         }
-        pty_read_total += (uint32_t)n;
+        pty_read_total += (uint32_t)(n - 1);
     }
 }
 
@@ -276,35 +311,105 @@ static uint16_t read16(uint16_t addr)
     return (uint16_t)(avr->data[addr] | (avr->data[addr + 1] << 8));
 }
 
-/* Duty of one PWM output as the valve driver sees it: zero unless the pin is
- * an output and the compare unit drives it (COM bits), else OCR / TOP. */
-static uint16_t pwm_duty(uint16_t tccra, uint8_t com_shift, uint16_t ocr, uint16_t icr,
-                         uint16_t ddr, uint8_t pin)
+/* ATmega2560 data-space addresses (datasheet, register summary) */
+#define TIMER_BASE_1 0x80
+#define TIMER_BASE_3 0x90
+#define TIMER_BASE_4 0xA0
+#define TIMER_BASE_5 0x120
+#define CH_OCR_A 0x8 /* OCRnA, B, C from TCCRnA; ICRn at +6 */
+#define CH_OCR_B 0xA
+#define CH_OCR_C 0xC
+#define CH_COM_A 6   /* COMnx1:0 in TCCRnA */
+#define CH_COM_B 4
+#define CH_COM_C 2
+#define PORT_DDR_B 0x24 /* PORTx at DDRx + 1 */
+#define PORT_DDR_E 0x2D
+#define PORT_DDR_H 0x101
+#define PORT_DDR_L 0x10A
+#define REST_PULL_DOWN 0u
+#define REST_PULL_UP 65535u
+#define SLOT_FILL 0
+#define SLOT_BLEED 3
+#define MCUSR_ADDR 0x54
+#define UCSR0A_ADDR 0xC0
+#define UBRR0_ADDR 0xC4
+
+struct valve_pin {
+    uint16_t tccra, ocr, icr, ddr;
+    uint8_t com_shift, bit;
+    uint16_t rest;
+    int slot;
+};
+#define HARNESS_VALVE(signal, muscle, kind, t, ch, port, bit_, arduino, rest_) \
+    { TIMER_BASE_##t, TIMER_BASE_##t + CH_OCR_##ch, TIMER_BASE_##t + 6, PORT_DDR_##port, \
+      CH_COM_##ch, bit_, REST_##rest_, SLOT_##kind + muscle },
+static const struct valve_pin valve_pins[6] = { SOFTCATH_VALVES(HARNESS_VALVE) };
+
+/* What the valve driver sees on one pin: its pull resistor while the pin is
+ * no output (reset, bootloader), the level of a plain output, or the duty of
+ * the compare unit (non-inverting or inverting fast PWM: OCR / TOP). */
+static uint16_t pin_duty(const struct valve_pin *v)
 {
-    if (!(avr->data[ddr] & (1u << pin)))
-        return 0;
-    if (((avr->data[tccra] >> com_shift) & 0x3) != 0x2) /* non-inverting only */
-        return 0;
-    uint16_t top = read16(icr), v = read16(ocr);
-    if (top == 0)
-        return 0;
-    if (v >= top)
-        return 65535;
-    return (uint16_t)(((uint32_t)v * 65535u) / top);
+    uint8_t mask = (uint8_t)(1u << v->bit);
+    if (!(avr->data[v->ddr] & mask))
+        return v->rest;
+    uint8_t com = (avr->data[v->tccra] >> v->com_shift) & 0x3;
+    if (com == 0 || com == 1) /* disconnected from the timer: the PORT bit */
+        return (avr->data[v->ddr + 1] & mask) ? 65535 : 0;
+    uint16_t top = read16(v->icr), ocr = read16(v->ocr);
+    uint16_t d = top == 0 ? 0 : ocr >= top ? 65535 : (uint16_t)(((uint32_t)ocr * 65535u) / top);
+    return com == 2 ? d : (uint16_t)(65535u - d);
 }
 
 static void valve_duties(uint16_t duty[6])
 {
-    /* ATmega2560 data-space addresses (datasheet, register summary) */
-    const uint16_t TCCR1A = 0x80, ICR1 = 0x86, OCR1A = 0x88, OCR1B = 0x8A, OCR1C = 0x8C;
-    const uint16_t TCCR3A = 0x90, ICR3 = 0x96, OCR3A = 0x98, OCR3B = 0x9A, OCR3C = 0x9C;
-    const uint16_t DDRB = 0x24, DDRE = 0x2D;
-    duty[0] = pwm_duty(TCCR1A, 6, OCR1A, ICR1, DDRB, 5);
-    duty[1] = pwm_duty(TCCR1A, 4, OCR1B, ICR1, DDRB, 6);
-    duty[2] = pwm_duty(TCCR1A, 2, OCR1C, ICR1, DDRB, 7);
-    duty[3] = pwm_duty(TCCR3A, 6, OCR3A, ICR3, DDRE, 3);
-    duty[4] = pwm_duty(TCCR3A, 4, OCR3B, ICR3, DDRE, 4);
-    duty[5] = pwm_duty(TCCR3A, 2, OCR3C, ICR3, DDRE, 5);
+    for (int i = 0; i < 6; i++)
+        duty[valve_pins[i].slot] = pin_duty(&valve_pins[i]);
+}
+
+static uint32_t uart_baud(void)
+{
+    uint32_t div = (avr->data[UCSR0A_ADDR] & 0x02) ? 8u : 16u;
+    uint32_t ubrr = read16(UBRR0_ADDR) & 0x0FFF;
+    return (avr->frequency + div * (ubrr + 1) / 2) / (div * (ubrr + 1));
+}
+
+static avr_cycle_count_t period_timer(struct avr_t *a, avr_cycle_count_t when, void *param);
+
+/* A reset drops every cycle timer: re-arm ours on the next period boundary. */
+static void rearm_period_timer(void)
+{
+    avr_cycle_count_t next = (avr->cycle / period_cycles + 1) * period_cycles;
+    avr_cycle_timer_register(avr, next - avr->cycle, period_timer, NULL);
+}
+
+/* An external or brown-out reset: every register to its reset value, the
+ * cause in MCUSR (EXTRF bit 1, BORF bit 2), the core at the reset vector. */
+static void chip_reset(uint8_t mcusr_bits)
+{
+    avr_reset(avr);
+    avr->data[MCUSR_ADDR] |= mcusr_bits;
+    resets++;
+    rearm_period_timer();
+}
+
+/* Put an Intel hex image (a bootloader) into flash; returns its lowest address. */
+static uint32_t load_hex(const char *path)
+{
+    ihex_chunk_p chunks = NULL;
+    int n = read_ihex_chunks(path, &chunks);
+    if (n <= 0)
+        die("cannot read Intel hex %s", path);
+    uint32_t lowest = UINT32_MAX;
+    for (int i = 0; i < n; i++) {
+        if (chunks[i].baseaddr + chunks[i].size > avr->flashend + 1)
+            die("%s does not fit the flash (chunk at 0x%x)", path, chunks[i].baseaddr);
+        memcpy(avr->flash + chunks[i].baseaddr, chunks[i].data, chunks[i].size);
+        if (chunks[i].baseaddr < lowest)
+            lowest = chunks[i].baseaddr;
+    }
+    free_ihex_chunks(chunks);
+    return lowest;
 }
 
 static double now_s(void)
@@ -316,7 +421,7 @@ static double now_s(void)
 
 int main(int argc, char **argv)
 {
-    const char *elf = NULL, *profile = NULL;
+    const char *elf = NULL, *profile = NULL, *boot = NULL, *flash_in = NULL, *flash_out = NULL;
     double paced = 0.0;
     uint32_t period_us = 1000;
     for (int i = 1; i < argc; i++) {
@@ -330,14 +435,23 @@ int main(int argc, char **argv)
             period_us = (uint32_t)atoi(argv[++i]);
         else if (!strcmp(argv[i], "--profile") && i + 1 < argc)
             profile = argv[++i];
+        else if (!strcmp(argv[i], "--boot") && i + 1 < argc)
+            boot = argv[++i];
+        else if (!strcmp(argv[i], "--flash-in") && i + 1 < argc)
+            flash_in = argv[++i];
+        else if (!strcmp(argv[i], "--flash-out") && i + 1 < argc)
+            flash_out = argv[++i];
+        else if (!strcmp(argv[i], "--auto-reset"))
+            auto_reset = 1;
         else if (!strcmp(argv[i], "-v"))
             verbose = 1;
         else
-            die("usage: softcath-harness --elf FILE --ctl-fd N [--paced SPEED] "
-                "[--period-us US] [--profile FILE] [-v]");
+            die("usage: softcath-harness --ctl-fd N [--elf FILE] [--boot HEX] [--flash-in BIN] "
+                "[--flash-out BIN] [--auto-reset] [--paced SPEED] [--period-us US] "
+                "[--profile FILE] [-v]");
     }
-    if (!elf || ctl_fd < 0)
-        die("--elf and --ctl-fd are required");
+    if ((!elf && !boot && !flash_in) || ctl_fd < 0)
+        die("--ctl-fd and one of --elf, --boot, --flash-in are required");
     signal(SIGPIPE, SIG_IGN);
     /* never outlive the controller, even with the core stuck between periods */
     prctl(PR_SET_PDEATHSIG, SIGTERM);
@@ -345,24 +459,45 @@ int main(int argc, char **argv)
         return 0;
     avr_global_logger_set(quiet_logger);
 
-    elf_firmware_t fw;
-    memset(&fw, 0, sizeof fw);
-    if (elf_read_firmware(elf, &fw) != 0)
-        die("cannot read firmware %s", elf);
     avr = avr_make_mcu_by_name("atmega2560");
     if (!avr)
         die("simavr has no atmega2560");
     avr_init(avr);
     avr->log = verbose ? LOG_TRACE : LOG_ERROR;
-    fw.frequency = 16000000;
-    avr_load_firmware(avr, &fw);
+    if (elf) {
+        elf_firmware_t fw;
+        memset(&fw, 0, sizeof fw);
+        if (elf_read_firmware(elf, &fw) != 0)
+            die("cannot read firmware %s", elf);
+        fw.frequency = 16000000;
+        avr_load_firmware(avr, &fw);
+    }
+    if (flash_in) {
+        FILE *f = fopen(flash_in, "rb");
+        if (!f)
+            die("cannot open flash image %s: %s", flash_in, strerror(errno));
+        size_t got = fread(avr->flash, 1, avr->flashend + 1, f);
+        fclose(f);
+        if (got != avr->flashend + 1)
+            die("flash image %s has %zu bytes, the ATmega2560 has %u", flash_in, got,
+                avr->flashend + 1);
+    }
+    if (boot) {
+        /* BOOTRST programmed (a Mega's high fuse): reset jumps to the boot section */
+        avr->reset_pc = load_hex(boot);
+        avr->pc = avr->reset_pc;
+    }
+    avr->codeend = avr->flashend;
     avr->frequency = 16000000;
+    avr->data[MCUSR_ADDR] |= 0x01; /* PORF: this is a power-on */
     avr->vcc = avr->avcc = avr->aref = 5000;
     avr->sleep = no_wall_sleep;
 
     uint32_t flags = 0;
     avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
-    flags &= ~AVR_UART_FLAG_STDIO;
+    /* no stdio echo; and no usleep(1) on every poll of UCSR0A with nothing to
+     * read (POLL_SLEEP): a polling bootloader ran ~60x slower than real time */
+    flags &= ~(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
     avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
     uart_in_irq = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
@@ -382,6 +517,9 @@ int main(int argc, char **argv)
     cfmakeraw(&tio); /* no echo, no line discipline, before the host opens it */
     tcsetattr(pty_slave, TCSANOW, &tio);
     fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
+    int one = 1;
+    if (ioctl(pty_master, TIOCPKT, &one) < 0)
+        die("pty packet mode failed: %s", strerror(errno));
     /* pty_slave stays open here, so the master never reads EIO while the host
      * has not opened (or has closed and reopens) the port */
 
@@ -422,13 +560,12 @@ int main(int argc, char **argv)
         int state = avr_run(avr);
         /* a reset (the only thing that drops our timer) leaves the PC at 0;
          * walking the timer list only then keeps the check off the hot path */
-        if (avr->pc == 0 && !period_due && !period_timer_armed()) {
+        if (avr->pc == avr->reset_pc && !period_due && !period_timer_armed()) {
             /* simavr's watchdog resets the core from inside a cycle timer,
              * and a reset drops every cycle timer, ours too: count the reset
              * and re-arm on the next period boundary */
             resets++;
-            avr_cycle_count_t next = (avr->cycle / period_cycles + 1) * period_cycles;
-            avr_cycle_timer_register(avr, next - avr->cycle, period_timer, NULL);
+            rearm_period_timer();
         }
         if (hist)
             hist[(pc >> 1) & ((1u << 17) - 1)] += (avr->cycle - c0) - (asleep_cycles - s0);
@@ -457,6 +594,8 @@ int main(int argc, char **argv)
         st.mcu_state = (uint8_t)last_state;
         st.resets = resets;
         st.dropped = dropped;
+        st.uart_baud = uart_baud();
+        st.pc = avr->pc;
         pty_flush_out();
         if (!write_all(ctl_fd, &st, sizeof st))
             break;
@@ -468,6 +607,10 @@ int main(int argc, char **argv)
             die("bad command record (magic %08x)", cmd.magic);
         if (cmd.flags & CMD_QUIT)
             break;
+        if (cmd.flags & CMD_RESET_BROWNOUT)
+            chip_reset(0x04); /* BORF */
+        else if (cmd.flags & CMD_RESET_EXTERNAL)
+            chip_reset(0x02); /* EXTRF */
         for (int ch = 0; ch < 5; ch++) {
             /* simavr's ADC converts with x1023 where the datasheet has x1024
              * (ADC = Vin * 1024 / Vref); scale so the simulated chip reads
@@ -482,6 +625,10 @@ int main(int argc, char **argv)
                 pty_read_available(50);
         } else {
             pty_read_available(0);
+        }
+        if (reset_requested) {
+            reset_requested = 0;
+            chip_reset(0x02); /* EXTRF: DTR pulled RESET low */
         }
         pump_uart();
         if (paced > 0) {
@@ -502,6 +649,12 @@ int main(int argc, char **argv)
             fclose(f);
         }
         free(hist);
+    }
+    if (flash_out) {
+        FILE *f = fopen(flash_out, "wb");
+        if (!f || fwrite(avr->flash, 1, avr->flashend + 1, f) != avr->flashend + 1)
+            die("cannot write flash image %s", flash_out);
+        fclose(f);
     }
     close(pty_master);
     close(pty_slave);

@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # Install the Debian packages softcath's tests need, skipping those already there:
-# the AVR toolchain and simavr (firmware, hardware-in-the-loop tests) and
+# the AVR toolchain and simavr (firmware, hardware-in-the-loop tests), avrdude
+# and the Arduino Mega's stock bootloader (arduino-core-avr: flashing, tested
+# through that bootloader in simavr) and
 # Chromium (browser tests of the teleoperation page).
 set -euo pipefail
 
-PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config chromium)
+PACKAGES=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev libelf-dev pkg-config chromium
+          avrdude arduino-core-avr)
 
 missing=()
 for pkg in "${PACKAGES[@]}"; do

@@ -117,6 +117,7 @@ void fw_init(fw_t *fw, uint8_t wdt_reset)
         fw_default_gains(&fw->gains[i]);
     fw->telemetry_period_ms = FW_DEFAULT_TELEMETRY_MS;
     fw->telemetry_countdown = FW_DEFAULT_TELEMETRY_MS;
+    fw->trip_dkpa = FW_OVERPRESSURE_DKPA;
     proto_rx_init(&fw->rx);
     if (wdt_reset)
         fw->status |= ST_WDT_RESET;
@@ -172,6 +173,18 @@ static void host_alive(fw_t *fw, uint8_t seq)
         if (!(fw->status & FW_LATCHED))
             fw->status &= (uint16_t)~ST_VENTING; /* regulate at 0 from now on */
     }
+}
+
+static void info_payload(const fw_t *fw, uint8_t *info)
+{
+    info[INFO_PROTO_VERSION] = PROTO_VERSION;
+    put_u16(info + INFO_FW_VERSION, FW_VERSION);
+    put_u16(info + INFO_MAX_SETPOINT, FW_MAX_SETPOINT_DKPA);
+    put_u16(info + INFO_OVERPRESSURE, fw->trip_dkpa);
+    put_u16(info + INFO_HEARTBEAT_MS, FW_HEARTBEAT_TIMEOUT_MS);
+    put_u16(info + INFO_TICK_HZ, FW_TICK_HZ);
+    info[INFO_TELEMETRY_MS] = fw->telemetry_period_ms;
+    put_u16(info + INFO_BAUD_DIV100, (uint16_t)(FW_BAUD / 100));
 }
 
 /* Out of line for the same reason as rx_finish (proto.c): fw_rx_byte runs
@@ -260,6 +273,7 @@ void fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len)
                                   ST_OVERRUN);
         fw->fault_mask = 0;
         fw->load_max_pct = 0;
+        fw->trip_dkpa = FW_OVERPRESSURE_DKPA;
         for (uint8_t i = 0; i < 3; i++) {
             fw->sp[i] = 0;
             fw->sensor_count[i] = fw->over_count[i] = 0;
@@ -268,9 +282,20 @@ void fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len)
         ack(fw, seq, type, ACK_OK);
         return;
     case MSG_CONFIG:
-        if (n != LEN_CONFIG)
+        if (n != LEN_CONFIG && n != LEN_CONFIG_TRIP)
             break;
         host_alive(fw, seq);
+        if (n == LEN_CONFIG_TRIP) {
+            /* a lower over-pressure trip, to test the trip on a bench below
+             * the reservoir's pressure; never above the built-in one */
+            uint16_t trip = get_u16(pl + 1);
+            if (trip == 0 || trip > FW_OVERPRESSURE_DKPA) {
+                fw->rx_msg_errors++;
+                ack(fw, seq, type, ACK_BAD_PAYLOAD);
+                return;
+            }
+            fw->trip_dkpa = trip;
+        }
         fw->telemetry_period_ms = pl[0];
         fw->telemetry_countdown = pl[0];
         ack(fw, seq, type, ACK_OK);
@@ -280,14 +305,7 @@ void fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len)
             break;
         host_alive(fw, seq);
         uint8_t info[LEN_INFO];
-        info[INFO_PROTO_VERSION] = PROTO_VERSION;
-        put_u16(info + INFO_FW_VERSION, FW_VERSION);
-        put_u16(info + INFO_MAX_SETPOINT, FW_MAX_SETPOINT_DKPA);
-        put_u16(info + INFO_OVERPRESSURE, FW_OVERPRESSURE_DKPA);
-        put_u16(info + INFO_HEARTBEAT_MS, FW_HEARTBEAT_TIMEOUT_MS);
-        put_u16(info + INFO_TICK_HZ, FW_TICK_HZ);
-        info[INFO_TELEMETRY_MS] = fw->telemetry_period_ms;
-        put_u16(info + INFO_BAUD_DIV100, (uint16_t)(FW_BAUD / 100));
+        info_payload(fw, info);
         reply(fw, MSG_INFO, info, LEN_INFO);
         return;
     }
@@ -336,7 +354,7 @@ void fw_tick(fw_t *fw, const uint16_t adc[5])
             continue; /* an out-of-band sample says nothing about pressure */
         }
         fw->sensor_count[i] = 0;
-        if (fw->p[i] > FW_OVERPRESSURE_DKPA) {
+        if (fw->p[i] > (int16_t)fw->trip_dkpa) {
             if (fw->over_count[i] < 255)
                 fw->over_count[i]++;
             if (fw->over_count[i] >= FW_OVERPRESSURE_TICKS) {
@@ -404,9 +422,19 @@ size_t fw_telemetry(fw_t *fw, uint8_t *out, size_t cap)
 
 size_t fw_telemetry_if_due(fw_t *fw, uint8_t *out, size_t cap)
 {
-    /* Silent until the host has spoken: a port being opened flushes its
-     * input, so anything sent before would be lost anyway. */
-    if (!(fw->status & ST_HOST_SEEN) || fw->telemetry_period_ms == 0)
+    /* Until a host speaks: no telemetry, only INFO every FW_ANNOUNCE_MS
+     * (from the first tick), so that a host that opened the port -- and so
+     * reset the board into its bootloader -- learns that the firmware runs
+     * without sending a byte to the bootloader, and a host that opened the
+     * port late (its input flushed) still hears it. */
+    if (!(fw->status & ST_HOST_SEEN)) {
+        if (fw->tick_ms % FW_ANNOUNCE_MS != 1)
+            return 0;
+        uint8_t info[LEN_INFO];
+        info_payload(fw, info);
+        return proto_build(MSG_INFO, fw->tx_seq++, info, LEN_INFO, out, cap);
+    }
+    if (fw->telemetry_period_ms == 0)
         return 0;
     if (--fw->telemetry_countdown > 0)
         return 0;

@@ -14,7 +14,24 @@
 
 #define FW_VERSION 0x0100
 #define FW_TICK_HZ 1000
+/* Host link rate: 500 000 baud, exact at 16 MHz with U2X (16 MHz / 8 / (3 + 1));
+ * `make BAUD=115200` builds the fallback for long cables and clone boards
+ * (UBRR 16: 117 647 baud, +2.1 %). The host picks the same rate (--baud). */
+#ifndef FW_BAUD
 #define FW_BAUD 500000UL
+#endif
+#define FW_F_CPU 16000000UL
+/* USART0 divisor with U2X (8 clocks a bit), rounded to the nearest */
+#define FW_UBRR ((FW_F_CPU + 4UL * (FW_BAUD)) / (8UL * (FW_BAUD)) - 1UL)
+#define FW_BAUD_ACTUAL (FW_F_CPU / (8UL * (FW_UBRR + 1UL)))
+/* the datasheet's limit for 8N1 with U2X is about +-2 % of receiver error
+ * each side; refuse to build a rate further off than 2.5 % */
+_Static_assert((FW_BAUD_ACTUAL > FW_BAUD ? FW_BAUD_ACTUAL - FW_BAUD : FW_BAUD - FW_BAUD_ACTUAL)
+               * 1000UL <= 25UL * FW_BAUD, "FW_BAUD is not reachable within 2.5 % at 16 MHz");
+/* Until a host speaks, INFO is announced this often (ms): it tells a host
+ * that just opened the port (and reset the board) that the firmware, not the
+ * bootloader, is running, and a host needs to send nothing before it. */
+#define FW_ANNOUNCE_MS 100
 
 /* Safety limits; the host cannot change them. */
 #define FW_MAX_SETPOINT_DKPA 8270     /* 827 kPa, the design's working maximum (paper, sec. 2) */
@@ -107,6 +124,8 @@ typedef struct {
     fw_reply_t replies[FW_REPLY_QUEUE];
     uint8_t reply_head, reply_count;
     uint16_t tx_dropped;
+    uint16_t trip_dkpa;  /* over-pressure trip in force: FW_OVERPRESSURE_DKPA, or lower
+                            for a bring-up test (CONFIG), until RESET or a reboot */
     proto_rx_t rx;
 } fw_t;
 

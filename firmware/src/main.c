@@ -1,14 +1,12 @@
 /*
  * softcath firmware for the ATmega2560 (Arduino Mega 2560) at 16 MHz.
  *
- * Pins (Arduino Mega numbering in brackets):
- *   transducers R, G, B      ADC0..ADC2  (A0..A2), 0.5-4.5 V ratiometric
- *   thumb-stick x, y         ADC3..ADC4  (A3..A4)
- *   fill valves R, G, B      OC1A, OC1B, OC1C = PB5, PB6, PB7 (D11, D12, D13)
- *   bleed valves R, G, B     OC3A, OC3B, OC3C = PE3, PE4, PE5 (D5, D2, D3)
- *   host link                USART0 (the Mega's USB serial), 500 000 baud 8N1
- * Valve PWM: Timer1/Timer3 fast PWM, TOP = ICR = 7999 -> 2 kHz, into the
- * current driver of each proportional valve.
+ * Pins: the table in pins.h (valves on Timer4 and Timer3 compare outputs,
+ * transducers and thumb-stick on ADC0..ADC4); host link on USART0 (the
+ * Mega's USB serial), FW_BAUD 8N1 (500 000 baud; 115 200 when built with
+ * `make BAUD=115200`).
+ * Valve PWM: fast PWM, TOP = ICR = 7999 -> 2 kHz, into the current driver of
+ * each proportional valve.
  *
  * Timing: Timer0 interrupts at 1 kHz and starts a sweep of the three
  * transducer channels and one stick axis (interrupt-driven, ~0.5 ms at a
@@ -24,11 +22,16 @@
 #include <avr/wdt.h>
 
 #include "fw_core.h"
+#include "pins.h"
 
 #define PWM_TOP 7999u
 #define N_ADC 5
 
 static fw_t fw;
+
+/* ADC multiplexer channel of each sample, from the pin table */
+#define ADC_MUX_OF(signal, index, channel, arduino) [index] = channel,
+static const uint8_t adc_mux[N_ADC] = { SOFTCATH_ANALOG(ADC_MUX_OF) };
 
 static volatile uint16_t adc_value[N_ADC];
 static volatile uint8_t adc_channel;
@@ -68,7 +71,7 @@ void early_init(void)
 ISR(TIMER0_COMPA_vect)
 {
     adc_channel = 0;
-    ADMUX = (1 << REFS0) | 0;
+    ADMUX = (1 << REFS0) | adc_mux[0];
     ADCSRA |= (1 << ADSC);
 }
 
@@ -92,7 +95,7 @@ ISR(ADC_vect)
         return;
     }
     adc_channel = ch;
-    ADMUX = (1 << REFS0) | ch;
+    ADMUX = (1 << REFS0) | adc_mux[ch];
     ADCSRA |= (1 << ADSC);
 }
 
@@ -134,6 +137,22 @@ static void tx_write(const uint8_t *data, size_t len)
     UCSR0B |= (1 << UDRIE0);
 }
 
+static inline uint16_t duty_to_ocr(uint16_t permille)
+{
+    uint16_t v = (uint16_t)(permille << 3); /* permille <= 1000, so no overflow */
+    return v > PWM_TOP ? PWM_TOP : v;
+}
+
+#define FILL_DUTY(muscle) fw.fill[muscle]
+#define BLEED_DUTY(muscle) fw.bleed[muscle]
+#define VALVE_WRITE(signal, muscle, kind, t, ch, port, bit, arduino, rest) \
+    OCR##t##ch = duty_to_ocr(kind##_DUTY(muscle));
+
+static void write_valves(void)
+{
+    SOFTCATH_VALVES(VALVE_WRITE)
+}
+
 static void hw_init(void)
 {
     /* OC3B/OC3C share PE4/PE5 with INT4/INT5. Those interrupts stay masked
@@ -143,20 +162,18 @@ static void hw_init(void)
      * ~40x slower). */
     EICRB = (1 << ISC40) | (1 << ISC50);
 
-    /* valve outputs; pins idle low until the timers drive them */
-    DDRB |= (1 << PB5) | (1 << PB6) | (1 << PB7);
-    DDRE |= (1 << PE3) | (1 << PE4) | (1 << PE5);
-
-    /* Timer1 and Timer3: fast PWM mode 14 (TOP = ICR), clk/1, non-inverting
-     * on A, B, C. Mode bits first, then TOP, then the compare registers. */
-    TCCR1A = (1 << COM1A1) | (1 << COM1B1) | (1 << COM1C1) | (1 << WGM11);
-    TCCR1B = (1 << WGM13) | (1 << WGM12) | (1 << CS10);
-    ICR1 = PWM_TOP;
-    OCR1A = OCR1B = OCR1C = 0;
-    TCCR3A = (1 << COM3A1) | (1 << COM3B1) | (1 << COM3C1) | (1 << WGM31);
-    TCCR3B = (1 << WGM33) | (1 << WGM32) | (1 << CS30);
-    ICR3 = PWM_TOP;
-    OCR3A = OCR3B = OCR3C = 0;
+    /* Valve timers (pins.h): fast PWM mode 14 (TOP = ICR), clk/1. Mode bits
+     * first, then TOP, then the compare units and their pins, vented. */
+#define VALVE_TIMER_INIT(t) \
+    TCCR##t##A = (1 << WGM##t##1); \
+    TCCR##t##B = (1 << WGM##t##3) | (1 << WGM##t##2) | (1 << CS##t##0); \
+    ICR##t = PWM_TOP;
+    SOFTCATH_VALVE_TIMERS(VALVE_TIMER_INIT)
+#define VALVE_PIN_INIT(signal, muscle, kind, t, ch, port, bit, arduino, rest) \
+    OCR##t##ch = duty_to_ocr(kind##_DUTY(muscle)); \
+    TCCR##t##A |= (1 << COM##t##ch##1); /* non-inverting */ \
+    DDR##port |= (1 << bit);
+    SOFTCATH_VALVES(VALVE_PIN_INIT)
 
     /* Timer0: CTC at 1 kHz (16 MHz / 64 / 250) */
     TCCR0A = (1 << WGM01);
@@ -171,9 +188,9 @@ static void hw_init(void)
     ADCSRB = 0;
     ADCSRA = (1 << ADEN) | (1 << ADIE) | (1 << ADPS2) | (1 << ADPS1) | (1 << ADPS0);
 
-    /* USART0: 500 000 baud with U2X (16 MHz / 8 / (3 + 1)), 8N1 */
+    /* USART0: FW_BAUD with U2X, 8N1 (500 000 baud: 16 MHz / 8 / (3 + 1), exact) */
     UCSR0A = (1 << U2X0);
-    UBRR0 = 3;
+    UBRR0 = FW_UBRR;
     UCSR0C = (1 << UCSZ01) | (1 << UCSZ00);
     UCSR0B = (1 << RXEN0) | (1 << TXEN0) | (1 << RXCIE0);
 }
@@ -183,22 +200,6 @@ static inline uint8_t timer0_since(uint8_t t0)
 {
     uint8_t t1 = TCNT0;
     return (uint8_t)(t1 >= t0 ? (unsigned)(t1 - t0) : t1 + 250u - t0);
-}
-
-static inline uint16_t duty_to_ocr(uint16_t permille)
-{
-    uint16_t v = (uint16_t)(permille << 3); /* permille <= 1000, so no overflow */
-    return v > PWM_TOP ? PWM_TOP : v;
-}
-
-static void write_valves(void)
-{
-    OCR1A = duty_to_ocr(fw.fill[0]);
-    OCR1B = duty_to_ocr(fw.fill[1]);
-    OCR1C = duty_to_ocr(fw.fill[2]);
-    OCR3A = duty_to_ocr(fw.bleed[0]);
-    OCR3B = duty_to_ocr(fw.bleed[1]);
-    OCR3C = duty_to_ocr(fw.bleed[2]);
 }
 
 int main(void)

@@ -39,7 +39,8 @@
 #define MSG_HEARTBEAT  0x03 /* empty                                           */
 #define MSG_ESTOP      0x04 /* empty                                           */
 #define MSG_RESET      0x05 /* empty: clear latched faults, set-points to 0    */
-#define MSG_CONFIG     0x06 /* u8 telemetry_period_ms (0: off)                 */
+#define MSG_CONFIG     0x06 /* u8 telemetry_period_ms (0: off) [, u16 trip_dkpa:
+                               a lower over-pressure trip, until RESET]       */
 #define MSG_HELLO      0x07 /* empty: device answers with MSG_INFO             */
 #define MSG_SETPOINT_STREAM 0x08 /* u16 sp_dkpa[3], not acknowledged: for a host
                                streaming set-points at its loop rate; the
@@ -55,6 +56,7 @@
 #define LEN_SETPOINT   6
 #define LEN_GAINS      15
 #define LEN_CONFIG     1
+#define LEN_CONFIG_TRIP 3 /* u8 telemetry_period_ms, u16 trip_dkpa (lower only) */
 #define LEN_ACK        3
 #define LEN_ACK_SETPOINT 9
 #define LEN_INFO       14
@@ -109,7 +111,7 @@
 #define INFO_PROTO_VERSION  0  /* u8                      */
 #define INFO_FW_VERSION     1  /* u16                     */
 #define INFO_MAX_SETPOINT   3  /* u16 dkPa                */
-#define INFO_OVERPRESSURE   5  /* u16 dkPa                */
+#define INFO_OVERPRESSURE   5  /* u16 dkPa, the trip in force */
 #define INFO_HEARTBEAT_MS   7  /* u16 heartbeat timeout   */
 #define INFO_TICK_HZ        9  /* u16                     */
 #define INFO_TELEMETRY_MS  11  /* u8 telemetry period     */

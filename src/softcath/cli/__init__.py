@@ -28,6 +28,7 @@ COMMAND_MODULES = [
     "softcath.cli.inverse_cmd",
     "softcath.cli.servo_cmd",
     "softcath.cli.hil_cmd",
+    "softcath.cli.firmware_cmd",
     "softcath.cli.app_cmd",
     "softcath.cli.vision_cmd",
     "softcath.cli.research_cmd",

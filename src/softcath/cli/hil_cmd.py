@@ -26,6 +26,9 @@ def register(sub) -> None:
     inner = group.add_subparsers(dest="hil_command", metavar="SUBCOMMAND")
     inner.required = True
 
+    from .firmware_cmd import add_hil_flash
+
+    add_hil_flash(inner)
     p = add_command(inner, "step", _step, "pressure step response of one muscle")
     _backend_flag(p, "simavr, sim or serial:PORT")
     p.add_argument("--muscle", default="R", help="R, G or B (default R)")

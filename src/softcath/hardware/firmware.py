@@ -26,6 +26,7 @@ __all__ = ["firmware_dir", "build_dir", "artifact", "toolchain_missing", "ensure
 #: name -> file inside the build directory
 ARTIFACTS = {
     "elf": "softcath.elf",
+    "hex": "softcath.hex",
     "test_elf": "softcath_test.elf",
     "harness": "softcath-harness",
     "fwcore": "libfwcore.so",

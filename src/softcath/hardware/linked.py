@@ -82,6 +82,30 @@ class LinkedBackend(PressureBackend):
                                             daemon=True)
             self._keeper.start()
 
+    def _connect(self, boot_wait_s: float, attempts: int = 4) -> P.Info:
+        """Wait for the firmware's hello without sending a byte, then greet it.
+
+        Opening a Mega's port resets it into its bootloader, which stays as
+        long as bytes keep coming (each restarts its timeout) and would take
+        a frame for a command. The firmware announces INFO every 100 ms
+        until a host speaks, so the host listens first, for up to
+        ``boot_wait_s``; a firmware that heard a host before (no reset on
+        open) does not announce, and then HELLO asks. Either way HELLO
+        follows, after a lone delimiter that ends any half frame.
+        """
+        try:
+            self.link.wait_info(boot_wait_s, pump=self._pump)
+            self.announced = True
+        except BackendError:
+            self.announced = False
+        self.link.send_raw(b"\x00")
+        try:
+            return self._hello(attempts)
+        except BackendError as exc:
+            raise BackendError(f"{exc}; waited {boot_wait_s:g} s for the firmware's hello "
+                               "after opening the port (is softcath's firmware flashed, at "
+                               "this baud rate?)") from None
+
     def _hello(self, attempts: int = 1, every_s: float = 0.25) -> P.Info:
         last: BackendError | None = None
         for _ in range(attempts):
@@ -133,7 +157,10 @@ class LinkedBackend(PressureBackend):
 
     def _idle_heartbeat(self) -> None:
         """Keep the link alive while nothing is pressurised (see the module docstring)."""
-        if self._vent_wanted or np.any(self._sent) or not self.link.is_open:
+        # nothing before the device has spoken on this port: it may be the
+        # bootloader, which every byte keeps from starting the firmware
+        if self._vent_wanted or np.any(self._sent) or not self.link.is_open \
+                or not self.link.heard:
             return
         now = self._now()
         if now - self._idle_beat_at >= IDLE_HEARTBEAT_S:
@@ -260,7 +287,7 @@ class SerialBackend(LinkedBackend):
                           serial_factory=serial_factory)
         super().__init__(design, link)
         try:
-            self._hello(attempts=max(1, int(boot_wait_s / 0.25)))
+            self._connect(boot_wait_s)
         except BackendError:
             self.close()
             raise

@@ -61,6 +61,7 @@ MSG_INFO = 0x83
 LEN_SETPOINT = 6
 LEN_GAINS = 15
 LEN_CONFIG = 1
+LEN_CONFIG_TRIP = 3
 LEN_ACK = 3
 LEN_ACK_SETPOINT = 9
 LEN_INFO = 14
@@ -356,11 +357,21 @@ def encode_gains(gains: Gains, muscle: int | None = None) -> bytes:
     return _GAINS.pack(index, *gains.to_wire())
 
 
-def encode_config(telemetry_period_ms: int) -> bytes:
+def encode_config(telemetry_period_ms: int, trip_pa: float | None = None) -> bytes:
+    """MSG_CONFIG payload; ``trip_pa`` lowers the over-pressure trip (Pa) until RESET.
+
+    The firmware refuses a trip above its built-in one (900 kPa): a bench can
+    test the trip below the reservoir's pressure, never raise it.
+    """
     if not (isinstance(telemetry_period_ms, int) and 0 <= telemetry_period_ms <= 255):
         raise ProtocolError(f"telemetry period = {telemetry_period_ms} ms must be a whole "
                             "number in [0, 255] ms (0: off)")
-    return bytes((telemetry_period_ms,))
+    if trip_pa is None:
+        return bytes((telemetry_period_ms,))
+    if not (math.isfinite(trip_pa) and 1e3 <= trip_pa <= 900e3):
+        raise ProtocolError(f"over-pressure trip = {trip_pa / 1e3:g} kPa must be in "
+                            "[1, 900] kPa")
+    return struct.pack("<BH", telemetry_period_ms, round(trip_pa / 100.0))
 
 
 def status_names(status: int) -> tuple[str, ...]:

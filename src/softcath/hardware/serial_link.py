@@ -98,11 +98,11 @@ class SerialLink:
         except Exception as exc:  # pyserial raises SerialException / OSError / ValueError
             raise BackendError(f"cannot open serial port {self.port!r}: {exc}") from None
         self._ser = ser
-        # Both ends start clean: the half frame the old port left in our parser
-        # would swallow the new port's first frame, and a lone delimiter ends
-        # any partial frame the device may be holding.
+        # The half frame the old port left in our parser would swallow the new
+        # port's first frame. Nothing is sent: opening a Mega's port resets it
+        # into its bootloader, which must hear nothing (LinkedBackend._connect).
         self._parser.discard_partial()
-        self._write_raw(b"\x00")
+        self.heard = False  # nothing from the device on this port yet
 
     def _write_raw(self, data: bytes) -> None:
         ser = self._ser
@@ -167,6 +167,8 @@ class SerialLink:
                 self.rx_bytes += len(data)
 
     def _dispatch(self, frames: list[P.Frame]) -> None:
+        if frames:
+            self.heard = True
         for frame in frames:
             msg = P.decode_message(frame)
             if isinstance(msg, P.Telemetry):

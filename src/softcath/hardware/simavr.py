@@ -42,12 +42,14 @@ from .serial_link import SerialLink
 __all__ = ["SimavrBackend", "HarnessProcess", "HarnessState", "Trace", "open_paced"]
 
 _HELLO = struct.Struct("<III64s")
-_STATE = struct.Struct("<IIQ6HIIIBBH")
+_STATE = struct.Struct("<IIQ6HIIIBBHII")
 _CMD = struct.Struct("<I5HHI")
 HELLO_MAGIC = 0x31484353
 STATE_MAGIC = 0x54415453
 CMD_MAGIC = 0x444E4D43
 CMD_QUIT = 0x0001
+CMD_RESET_EXTERNAL = 0x0002  #: pulse RESET, as a Mega's DTR line does when a port is opened
+CMD_RESET_BROWNOUT = 0x0004  #: the supply dipped below the brown-out level and came back
 NO_WAIT = 0xFFFFFFFF
 
 
@@ -65,20 +67,34 @@ class HarnessState:
     mcu_state: int
     resets: int
     dropped: int
+    uart_baud: int            # USART0 rate set in UBRR0/U2X0 (baud)
+    pc: int                   # program counter (byte address) at the end of the period
 
 
 class HarnessProcess:
     """The ``softcath-harness`` subprocess and its control channel."""
 
     def __init__(self, elf: str | None = None, *, paced: float | None = None,
-                 period_us: int = 1000, profile: str | None = None) -> None:
+                 period_us: int = 1000, profile: str | None = None, boot: str | None = None,
+                 flash_in: str | None = None, flash_out: str | None = None,
+                 auto_reset: bool = False) -> None:
+        """``elf`` (default: the built firmware, unless ``boot`` or ``flash_in``
+        give the flash instead), ``boot``: a bootloader hex started at every
+        reset, ``flash_in``/``flash_out``: whole raw flash images read at start
+        and written at exit, ``auto_reset``: reset when a program opens the pty."""
         ensure_built()
         harness = artifact("harness")
-        elf = elf or str(artifact("elf"))
+        if elf is None and boot is None and flash_in is None:
+            elf = str(artifact("elf"))
         self._sock, child = socket.socketpair()
         self._log = tempfile.TemporaryFile()
-        args = [str(harness), "--elf", elf, "--ctl-fd", str(child.fileno()),
-                "--period-us", str(period_us)]
+        args = [str(harness), "--ctl-fd", str(child.fileno()), "--period-us", str(period_us)]
+        for flag, value in (("--elf", elf), ("--boot", boot), ("--flash-in", flash_in),
+                            ("--flash-out", flash_out)):
+            if value is not None:
+                args += [flag, str(value)]
+        if auto_reset:
+            args.append("--auto-reset")
         if paced:
             args += ["--paced", repr(float(paced))]
         if profile:
@@ -118,9 +134,9 @@ class HarnessProcess:
             return "(no log)"
         return "its log ends: " + (text[-n:].strip() or "(empty)")
 
-    def send(self, millivolts, host_tx_total: int | None) -> None:
+    def send(self, millivolts, host_tx_total: int | None, flags: int = 0) -> None:
         mv = np.clip(np.rint(np.asarray(millivolts, float)), 0, 65535).astype(int)
-        rec = _CMD.pack(CMD_MAGIC, *mv.tolist(), 0,
+        rec = _CMD.pack(CMD_MAGIC, *mv.tolist(), flags,
                         NO_WAIT if host_tx_total is None else host_tx_total & 0xFFFFFFFF)
         try:
             self._sock.sendall(rec)
@@ -132,8 +148,7 @@ class HarnessProcess:
         if v[0] != STATE_MAGIC:
             raise BackendError(f"bad STATE record from softcath-harness (magic {v[0]:#x})")
         duty = np.asarray(v[3:9], float) / 65535.0
-        return HarnessState(v[1], v[2], duty[:3], duty[3:], v[9], v[10], v[11], v[12], v[13],
-                            v[14])
+        return HarnessState(v[1], v[2], duty[:3], duty[3:], *v[9:17])
 
     def close(self) -> None:
         try:
@@ -186,10 +201,14 @@ class SimavrBackend(LinkedBackend):
     def __init__(self, design: EndEffectorDesign, *, lockstep: bool = True, speed: float = 1.0,
                  plant: PneumaticPlant | None = None, elf: str | None = None,
                  heartbeat_s: float = 0.05, record: bool | None = None,
-                 profile: str | None = None) -> None:
+                 profile: str | None = None, boot: str | None = None,
+                 flash_in: str | None = None, boot_wait_s: float = 3.0) -> None:
         self.plant = plant if plant is not None else PneumaticPlant()
         self.lockstep = lockstep
-        self.harness = HarnessProcess(elf, paced=None if lockstep else speed, profile=profile)
+        self.harness = HarnessProcess(elf, paced=None if lockstep else speed, profile=profile,
+                                      boot=boot, flash_in=flash_in)
+        #: simulated time from power-on to the first byte the firmware sent (its hello)
+        self.boot_to_hello_s: float | None = None
         self.time_s = 0.0
         self.auto_heartbeat = True
         self.heartbeat_s = heartbeat_s
@@ -202,6 +221,7 @@ class SimavrBackend(LinkedBackend):
         self.last_host_tx_s = 0.0  # simulated time the host's latest bytes were delivered
         self._tx_seen = 0
         self._pending_mv = None
+        self._pending_flags = 0
         self._cycles_per_period = self.harness.frequency * self.harness.period_s
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -222,10 +242,38 @@ class SimavrBackend(LinkedBackend):
                                             daemon=True)
             self._thread.start()
         try:
-            self._hello(attempts=8)
+            if lockstep:
+                self._await_hello(boot_wait_s)
+            self._connect(0.0 if lockstep else boot_wait_s, attempts=8)
         except BaseException:
             self.close()
             raise
+
+    def _await_hello(self, boot_wait_s: float) -> None:
+        """Lockstep: run, sending nothing, until the firmware's hello has arrived.
+
+        With a bootloader in the boot section that is its wait (about a
+        second on a Mega) plus the firmware's start; :attr:`boot_to_hello_s`
+        is the simulated time to the first byte the chip sent (the bootloader
+        itself says nothing unless spoken to).
+        """
+        while self.link._info is None:
+            if self.time_s >= boot_wait_s:
+                raise BackendError(f"no hello from the firmware within {boot_wait_s:g} s of "
+                                   "simulated power-on")
+            self.advance(self.harness.period_s)
+            st = self.last_state
+            if self.boot_to_hello_s is None and st is not None and st.uart_tx_total > 0:
+                self.boot_to_hello_s = self.time_s - self.harness.period_s
+
+    def reset_chip(self, cause: str = "external") -> None:
+        """Lockstep: reset the simulated chip (``external``: the RESET pin, as DTR does
+        when a port is opened; ``brownout``: the supply dipped below the BOD level)."""
+        flag = {"external": CMD_RESET_EXTERNAL, "brownout": CMD_RESET_BROWNOUT}.get(cause)
+        if flag is None:
+            raise BackendError(f"unknown reset cause {cause!r}; use external or brownout")
+        with self._lock:
+            self._pending_flags |= flag
 
     # -- the exchange
     def _exchange(self) -> HarnessState:
@@ -241,8 +289,10 @@ class SimavrBackend(LinkedBackend):
             if tx != self._tx_seen:  # delivered from the start of this period
                 self._tx_seen = tx
                 self.last_host_tx_s = self.time_s
-            self.harness.send(self._pending_mv, tx if self.lockstep else None)
+            self.harness.send(self._pending_mv, tx if self.lockstep else None,
+                              self._pending_flags)
             self._pending_mv = None
+            self._pending_flags = 0
         st = self.harness.receive()
         dt = self.harness.period_s
         self.plant.step(st.fill, st.bleed, dt)
@@ -254,7 +304,9 @@ class SimavrBackend(LinkedBackend):
             self.trace.pressure_pa.extend(self.plant.muscle_pa.tolist())
             self.trace.fill.extend(st.fill.tolist())
             self.trace.bleed.extend(st.bleed.tolist())
-        if self.lockstep and self.auto_heartbeat and self.time_s >= self._next_hb - 1e-9:
+        # no heartbeat before the device has spoken: it may be the bootloader
+        if self.lockstep and self.auto_heartbeat and self.time_s >= self._next_hb - 1e-9 \
+                and self.link.heard:
             self.link.heartbeat()
             self._next_hb = self.time_s + self.heartbeat_s
         if self.lockstep:
