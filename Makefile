@@ -7,7 +7,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 OUT    ?= out
 
-.PHONY: run test setup setup-python setup-system build bench lint clean
+.PHONY: run test test-core setup setup-python setup-system build bench lint clean
 
 # The main job: the teleoperation page on the simulator; it prints the URL to open.
 # Other back-ends or flags: make run TELEOP_ARGS="--backend simavr --record out/session.db"
@@ -19,6 +19,11 @@ run: setup-python
 # Everything a test needs is installed above, so no test may skip (tests/conftest.py).
 test: setup build
 	SOFTCATH_NO_SKIP=1 $(PY) -m pytest
+
+# The suite on a core-only install (numpy + scipy and the test runner): the
+# extras' tests skip, the rest must pass. Run by .ci/run after `make test`.
+test-core: build
+	PYTHON=$(PYTHON) bash scripts/test-core.sh
 
 setup: setup-system setup-python
 

@@ -3,8 +3,11 @@
 ``make test`` installs everything the tests need (Debian packages, extras,
 the firmware build) and sets ``SOFTCATH_NO_SKIP=1``: there, a test that skips
 itself because a tool or package is missing is reported as a failure, so a
-green run means every test ran. A plain ``pytest`` on a partial install still
-skips such tests with their reason.
+green run means every test ran. A plain ``pytest`` on a partial install
+skips such tests with their reason: a test of an extra calls
+``support.extras.need("plot")`` (or ``pytest.importorskip``) before it imports
+the extra, and ``make test-core`` (scripts/test-core.sh, run by .ci/run) holds
+the suite to that on a core-only install.
 """
 
 from __future__ import annotations

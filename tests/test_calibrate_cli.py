@@ -20,6 +20,7 @@ from softcath.cli import main
 from softcath.design import load_design
 from softcath.errors import InputError
 from softcath.mpam import get_model
+from support.extras import need
 
 TRUE_THETA = 33.0  # deg, the synthetic muscle's braid angle (the preset's is 36, Fig. 6-8)
 
@@ -52,6 +53,7 @@ def error_of(capsys, *args) -> str:
 # --------------------------------------------------------------------------- the command
 
 def test_cli_fits_writes_design_and_plot(tmp_path, capsys):
+    need("plot")
     data = _write_muscle_csv(tmp_path / "bench.csv")
     out = tmp_path / "mine.toml"
     plot = tmp_path / "fit.png"

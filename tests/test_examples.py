@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from softcath.design import load_design
+from support.extras import need
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 HANG_GUARD_S = 120
@@ -53,6 +54,7 @@ def _row(out: str, label: str) -> list[str]:
 
 
 def test_01_mpam_curves(tmp_path, cache_dir):
+    need("plot")
     out_dir = tmp_path / "figs"
     out = run_example("01_mpam_curves.py", tmp_path, cache_dir,
                       env={"SOFTCATH_EXAMPLES_OUT": str(out_dir)})
@@ -106,6 +108,7 @@ def test_03_inverse_kinematics(tmp_path, cache_dir):
 
 
 def test_04_your_own_design(tmp_path, cache_dir):
+    need("plot")
     out_dir = tmp_path / "mine"
     out = run_example("04_your_own_design.py", tmp_path, cache_dir, str(out_dir))
     assert "read back the same: True" in out

@@ -21,6 +21,7 @@ from softcath.hardware import open_backend
 from softcath.hardware import protocol as P
 from softcath.hardware.firmware import ensure_built, toolchain_missing
 from softcath.hardware.linked import SerialBackend
+from support.extras import need
 
 pytestmark = pytest.mark.skipif(toolchain_missing() is not None,
                                 reason=str(toolchain_missing()))
@@ -225,6 +226,7 @@ def test_a_silent_device_times_out():
 
 
 def test_open_backend_serial_errors():
+    need("hardware")
     with pytest.raises(InputError, match="needs a port"):
         open_backend("serial", PAPER_PROTOTYPE)
     with pytest.raises(BackendError, match="cannot open serial port"):

@@ -22,6 +22,9 @@ from softcath.cli import main
 from softcath.hardware import hil, open_backend
 from softcath.hardware import protocol as P
 from softcath.hardware.firmware import artifact, toolchain_missing
+from support.extras import need
+
+need("hardware")  # the link to the simulated board is pyserial on a pty
 
 pytestmark = [pytest.mark.simavr,
               pytest.mark.skipif(toolchain_missing() is not None,

@@ -16,6 +16,7 @@ from softcath import PAPER_PROTOTYPE
 from softcath.cli import main
 from softcath.inverse import solve as solve_mod
 from softcath.inverse.cache import design_key
+from support.extras import need
 from support.inverse import fake_solver
 
 
@@ -76,6 +77,7 @@ def test_stick_json(capsys, fake):
 
 
 def test_trace_json_and_plot(capsys, tmp_path):
+    need("plot")
     plot = tmp_path / "c.png"
     d = run_json(capsys, "trace", "circle", "--points", "24", "--plot", str(plot))
     assert len(d["points"]) == 24

@@ -10,6 +10,7 @@ import pytest
 
 from softcath.cli import main
 from softcath.kinematics import equilibrium
+from support.extras import need
 from test_kinematics import table1_contraction
 
 
@@ -53,6 +54,7 @@ def test_fk_two_muscles_and_segments(capsys):
 
 
 def test_fk_table_and_plot(capsys, tmp_path):
+    need("plot")
     out = tmp_path / "pose.png"
     assert main(["fk", "--pressure-kpa", "G=551.6", "--plot", str(out)]) == 0
     text = capsys.readouterr().out
@@ -82,6 +84,7 @@ def test_fk_bad_input_exit_2(capsys, args, words):
 
 
 def test_workspace_json_and_plot(capsys, tmp_path):
+    need("plot")
     out = tmp_path / "ws.png"
     data = run_json(capsys, "workspace", "--samples", "10", "--plot", str(out))
     assert set(data["A_mm"]) == {"R", "G", "B"}

@@ -6,6 +6,7 @@ import pytest
 
 from softcath.cli import main
 from softcath.design import PAPER_PROTOTYPE, save_design
+from support.extras import need
 
 
 def run(capsys, *argv):
@@ -39,6 +40,7 @@ def test_contraction_table_and_models(capsys):
 
 
 def test_curve_json_and_plot(capsys, tmp_path):
+    need("plot")
     target = tmp_path / "new" / "curves.png"
     code, out, _ = run(capsys, "mpam", "curve", "--length-mm", "45", "--points", "12",
                        "--plot", str(target), "--json")
@@ -54,6 +56,7 @@ def test_curve_json_and_plot(capsys, tmp_path):
 
 
 def test_stiffness_json_and_plot(capsys, tmp_path):
+    need("plot")
     target = tmp_path / "fig8.png"
     code, out, _ = run(capsys, "mpam", "stiffness", "--length-mm", "45", "--pressure-kpa",
                        "758", "--points", "9", "--plot", str(target), "--json")

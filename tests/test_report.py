@@ -22,6 +22,7 @@ from softcath.cli import main
 from softcath.errors import InputError
 from softcath.paper import CONDITIONS
 from softcath.report import PAPER, Settings, build_report
+from support.extras import need
 
 FIGURES = ("mpam_40mm.png", "mpam_60mm.png", "mpam_45mm.png", "fig08_stiffness.png",
            "table1_iteration.png", "fig15_pose.png", "fig16_pose.png", "fig17_pose.png",
@@ -35,6 +36,7 @@ TINY = Settings(curve_points=12, workspace_samples=6, line_points=5, circle_poin
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
+    need("plot")
     return build_report(PAPER_PROTOTYPE, tmp_path_factory.mktemp("report"), quick=True)
 
 
@@ -113,6 +115,7 @@ def test_another_design_changes_softcath_numbers_not_the_papers(report, tmp_path
 
 
 def test_command_json_and_bad_out(tmp_path, capsys):
+    need("plot")
     out = tmp_path / "r"
     code = main(["reproduce", "--out", str(out), "--quick", "--json"])
     captured = capsys.readouterr()

@@ -73,7 +73,7 @@ _TIMES_FILE = "bench-times.json"
 
 
 def _times_path():
-    from .inverse.cache import cache_dir
+    from .fileio import cache_dir
 
     return cache_dir() / _TIMES_FILE
 

@@ -9,11 +9,12 @@ that Python's ``open`` would give. An existing file keeps the mode it has.
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 from .errors import InputError
 
-__all__ = ["PRIVATE", "GROUP_READABLE", "create_private", "write_private_text",
+__all__ = ["cache_dir", "PRIVATE", "GROUP_READABLE", "create_private", "write_private_text",
            "is_sqlite_file", "refuse_same_file"]
 
 #: Owner read/write: recordings and CSV exports.
@@ -76,3 +77,37 @@ def refuse_same_file(out: str | Path, inputs: list[str | Path], what: str = "out
     if is_sqlite_file(o):
         raise InputError(f"{what} {str(o)!r} is an existing SQLite file; refusing to "
                          "overwrite it (give another file name)")
+
+
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".probe-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+        return True
+    except OSError:
+        return False
+
+
+def cache_dir() -> Path:
+    """The directory for what softcath caches for a user (created if needed).
+
+``$SOFTCATH_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/softcath``, else
+``~/.cache/softcath``; when none is writable, ``softcath-<uid>`` in the
+system's temporary directory. Look-up tables, the firmware built from the
+package and the benchmark's last timings live there.
+"""
+    candidates = []
+    if os.environ.get("SOFTCATH_CACHE_DIR"):
+        candidates.append(Path(os.environ["SOFTCATH_CACHE_DIR"]))
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    if xdg:
+        candidates.append(Path(xdg) / "softcath")
+    candidates.append(Path.home() / ".cache" / "softcath")
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    candidates.append(Path(tempfile.gettempdir()) / f"softcath-{uid}")
+    for path in candidates:
+        if _writable(path):
+            return path
+    raise OSError("no writable cache directory; set SOFTCATH_CACHE_DIR")

@@ -4,7 +4,7 @@ In a checkout, ``make -C firmware`` (run by the top Makefile's ``build``
 target) writes them into ``firmware/build/``. An installed softcath (a wheel)
 carries the firmware and harness sources as package data (``_firmware/``) and
 builds them on first use into ``firmware-<version>/`` in the user's cache
-directory (:func:`softcath.inverse.cache.cache_dir`), which needs the AVR
+directory (:func:`softcath.fileio.cache_dir`), which needs the AVR
 toolchain and simavr. ``SOFTCATH_FIRMWARE_DIR`` names an already built
 directory instead and skips the build.
 """
@@ -59,7 +59,7 @@ def build_dir() -> Path:
     if is_checkout():
         return _CHECKOUT_FIRMWARE / "build"
     from .. import __version__
-    from ..inverse.cache import cache_dir
+    from ..fileio import cache_dir
 
     return cache_dir() / f"firmware-{__version__}"
 

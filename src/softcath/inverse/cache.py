@@ -22,36 +22,9 @@ from typing import Any
 import numpy as np
 
 from ..design import EndEffectorDesign, design_to_dict
+from ..fileio import cache_dir
 
 __all__ = ["cache_dir", "design_key", "source_fingerprint", "load_arrays", "save_arrays"]
-
-
-def _writable(path: Path) -> bool:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f".probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-        return True
-    except OSError:
-        return False
-
-
-def cache_dir() -> Path:
-    """The directory for softcath's cached tables (created if needed)."""
-    candidates = []
-    if os.environ.get("SOFTCATH_CACHE_DIR"):
-        candidates.append(Path(os.environ["SOFTCATH_CACHE_DIR"]))
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    if xdg:
-        candidates.append(Path(xdg) / "softcath")
-    candidates.append(Path.home() / ".cache" / "softcath")
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    candidates.append(Path(tempfile.gettempdir()) / f"softcath-{uid}")
-    for path in candidates:
-        if _writable(path):
-            return path
-    raise OSError("no writable cache directory; set SOFTCATH_CACHE_DIR")
 
 
 def source_fingerprint(*module_names: str) -> str:
