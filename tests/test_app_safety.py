@@ -355,3 +355,115 @@ def test_ctrl_c_to_the_process_group_exits_quietly(wait_s):
     assert proc.returncode == 0, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert "loop steps" in out
+
+
+# ---------------------------------------------------------------------- the session itself
+# In-process sessions on the real loop (support.app), with a back-end that fails the way
+# a wire or a firmware can: these rules live in the session, whichever process runs it.
+
+class _FlakyEstop:
+    """The simulator, but its first ``fail`` E-stops raise (a corrupted frame, a lost link);
+    with ``confirm=False`` it takes the E-stop without reporting it (a firmware that has
+    not confirmed yet), and it reports set-points of its own."""
+
+    def __init__(self, fail=0, confirm=True, reported_pa=None):
+        from softcath import PAPER_PROTOTYPE
+        from softcath.hardware import FirstOrderBackend
+
+        self.inner = FirstOrderBackend(PAPER_PROTOTYPE, time_constant_s=0.02)
+        self.fail, self.confirm, self.reported_pa = fail, confirm, reported_pa
+        self.estops = 0
+
+    def make(self):
+        from softcath.hardware.backend import BackendState, PressureBackend
+
+        outer = self
+
+        class Backend(PressureBackend):
+            name = "flaky"
+
+            def set_pressures(self, p):
+                return outer.inner.set_pressures(p)
+
+            def read(self):
+                st = outer.inner.read()
+                sp = st.setpoints_pa if outer.reported_pa is None else outer.reported_pa
+                return BackendState(time_s=st.time_s, setpoints_pa=sp,
+                                    measured_pa=st.measured_pa,
+                                    estop=st.estop and outer.confirm)
+
+            def estop(self):
+                outer.estops += 1
+                if outer.estops <= outer.fail:
+                    from softcath.errors import BackendError
+
+                    raise BackendError("E-stop frame not acknowledged")
+                outer.inner.estop()
+
+            def reset(self):
+                outer.inner.reset()
+
+        return Backend(outer.inner.design)
+
+
+def test_the_silence_watchdog_survives_a_failing_estop_and_vents_again_after_reset():
+    from support.app import make_session
+
+    flaky = _FlakyEstop(fail=2)
+    s = make_session(backend=flaky.make(), silence_s=0.2)
+    s.start()
+    try:
+        s.stick(0, 300)  # arms the rule; then silence
+        st = wait_for(lambda: s.stats()["silence_vents"] == 1 and s.stats(), timeout=10)
+        assert st["silence_vent_errors"] == 2  # two failed tries, kept trying, then vented
+        assert "not acknowledged" in st["silence_last_error"]
+        wait_for(lambda: s.state()["estop"], timeout=5)
+        s.reset()
+        s.stick(0, 300)  # a second client death, after the reset
+        wait_for(lambda: s.stats()["silence_vents"] == 2, timeout=10)
+        wait_for(lambda: s.state()["estop"] and s.state()["vent_reason"] == "silence",
+                 timeout=5)
+    finally:
+        s.stop()
+
+
+def test_stick_commands_during_an_estop_are_not_timed():
+    from support.app import make_session
+
+    s = make_session()
+    s.start()
+    try:
+        s.estop()
+        for i in range(20):
+            s.stick(10 * i, 0, t_ms=time.time() * 1e3)
+            time.sleep(0.01)
+        wait_for(lambda: s.stats()["steps"] > 40)
+        assert s.stats()["stick_event_to_setpoint"]["n"] == 0
+        s.reset()
+        s.stick(200, 0, t_ms=time.time() * 1e3)
+        wait_for(lambda: s.stats()["stick_event_to_setpoint"]["n"] == 1, timeout=5)
+    finally:
+        s.stop()
+
+
+def test_the_page_shows_what_the_backend_reports():
+    import numpy as np
+
+    from support.app import make_session
+
+    flaky = _FlakyEstop(confirm=False, reported_pa=np.array([111e3, 0.0, 0.0]))
+    s = make_session(backend=flaky.make())
+    s.start()
+    try:
+        s.stick(0, 300)
+        wait_for(lambda: s.state()["sent_kpa"][1] > 0)
+        st = s.state()
+        assert st["pressures_kpa"] == [111.0, 0.0, 0.0]  # the back-end's, not the host's
+        s.estop()
+        st = wait_for(lambda: (x := s.state())["estop_pending"] and x, timeout=5)
+        # Asked for, not confirmed: the page must not say "vented".
+        assert st["estop"] is False and st["sent_kpa"] == [0.0, 0.0, 0.0]
+        flaky.confirm = True
+        wait_for(lambda: s.state()["estop"] and not s.state()["estop_pending"], timeout=5)
+    finally:
+        s.stop()

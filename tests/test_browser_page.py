@@ -292,6 +292,48 @@ def test_link_lost_banner(page, server):
     page.wait("document.getElementById('banner').hidden")
 
 
+@pytest.mark.parametrize("status", [401, 403, 500])
+def test_a_refused_http_estop_is_shown(page, status):
+    # The HTTP fallback (the WebSocket down) used to drop any answer but a network error.
+    page.page.route("**/api/estop", lambda route: route.fulfill(
+        status=status, content_type="application/json",
+        body='{"detail": "refused for the test"}'))
+    assert page.js("window.softcath.post('/api/estop')") is False
+    page.wait(f"document.getElementById('banner').textContent.includes('HTTP {status}')")
+    assert "refused for the test" in page.page.locator("#banner").inner_text()
+
+
+def test_a_sandboxed_frame_of_another_page_cannot_command(browser, server):
+    # A sandboxed frame (or a data: or file: page) sends "Origin: null"; once that
+    # passed as "no origin", any web page could clear the operator's E-stop this way.
+    httpx.post(server.url + "api/estop")
+    host = server.url.split("/")[2]
+    frame = f"""<script>
+      const report = m => parent.postMessage(m, "*");
+      fetch("http://{host}/api/reset", {{method: "POST", mode: "no-cors"}})
+        .then(() => report("fetch-done"), () => report("fetch-failed"));
+      const ws = new WebSocket("ws://{host}/ws");
+      ws.onopen = () => {{ report("ws-open"); ws.send(JSON.stringify({{type: "reset"}})); }};
+      ws.onclose = () => report("ws-closed");
+    </script>"""
+    ctx = browser.new_context()
+    try:
+        pg = ctx.new_page()
+        pg.set_content('<script>window.got = []; addEventListener("message", '
+                       'e => window.got.push(e.data));</script>'
+                       '<iframe sandbox="allow-scripts" srcdoc=""></iframe>')
+        pg.locator("iframe").evaluate("(f, html) => { f.srcdoc = html; }", frame)
+        wait_for(lambda: {"fetch-done", "ws-closed"} <= set(pg.evaluate("window.got"))
+                 or "fetch-failed" in pg.evaluate("window.got"), timeout=15)
+        got = pg.evaluate("window.got")
+        assert "ws-open" not in got, got
+        time_state = httpx.get(server.url + "api/state").json()
+        assert time_state["estop"] is True  # the reset did not get through
+    finally:
+        ctx.close()
+        httpx.post(server.url + "api/reset")
+
+
 def test_server_gone_banner(browser):
     session = make_session(silence_s=5.0)
     with live_server(session) as srv:

@@ -107,9 +107,20 @@ function pushStick(x, y, timeStamp) {
 S.pushStick = pushStick;
 
 async function post(path) {
-  // The E-stop must get through even when the WebSocket is down.
-  try { await fetch(path, { method: "POST" }); } catch (e) { flash(`could not reach the server: ${e}`); }
+  // The E-stop must get through even when the WebSocket is down — and when it does
+  // not (401 token, 403 origin, 429, 500 back-end), the operator must see it.
+  let r;
+  try { r = await fetch(path, { method: "POST" }); } catch (e) {
+    flash(`${path} did not reach the server: ${e}`, "bad");
+    return false;
+  }
+  if (r.ok) return true;
+  let detail = "";
+  try { detail = (await r.json()).detail || ""; } catch (e) { detail = r.statusText; }
+  flash(`${path} refused — HTTP ${r.status}${detail ? ": " + String(detail).slice(0, 160) : ""}`, "bad");
+  return false;
 }
+S.post = post;
 
 $("btn-estop").addEventListener("click", () => { if (!send({ type: "estop" })) post("/api/estop"); });
 $("btn-reset").addEventListener("click", () => {
@@ -195,21 +206,29 @@ $("rp-seek").addEventListener("change", e => {
 $("rp-speed").addEventListener("change", e => send({ type: "replay", action: "speed", speed: parseFloat(e.target.value) }));
 
 // ------------------------------------------------------------------ banner
-let flashText = null, flashUntil = 0;
-function flash(text) { flashText = text; flashUntil = performance.now() + 4000; refreshBanner(); }
+let flashText = null, flashUntil = 0, flashCls = "warn";
+function flash(text, cls = "warn") {
+  flashText = text; flashCls = cls; flashUntil = performance.now() + (cls === "bad" ? 10000 : 4000);
+  refreshBanner();
+}
 
 function refreshBanner() {
   const b = $("banner");
   const st = S.state;
   let text = null, cls = "";
-  if (!S.connected) text = "No connection to the softcath server — retrying…";
+  // A failed HTTP E-stop is the most urgent news: it goes above everything else.
+  if (flashText && flashCls === "bad" && performance.now() < flashUntil) { text = flashText; cls = "bad"; }
+  else if (!S.connected) text = "No connection to the softcath server — retrying…";
   else if (st && st.link === "lost" && st.step >= 0) text = "Link to the back-end LOST — set-points cannot reach the valves";
   else if (st && st.link === "lost") text = "Waiting for the control loop's first step…";
-  else if (st && st.estop) {
+  else if (st && st.estop_pending) {
+    // What the device reports, not what was sent: the vent is asked for, not yet confirmed.
+    text = "E-STOP SENT — the device has not confirmed the vent yet (the server keeps asserting it)";
+  } else if (st && st.estop) {
     text = st.vent_reason === "silence"
       ? `VENTED: no command from any page for ${S.config ? S.config.silence_s : "?"} s — press Reset to resume`
       : "E-STOP: every muscle vented — press Reset to resume";
-  } else if (flashText && performance.now() < flashUntil) { text = flashText; cls = "warn"; }
+  } else if (flashText && performance.now() < flashUntil) { text = flashText; cls = flashCls; }
   else if (S.config && S.config.mode === "replay" && S.config.replay) {
     const r = S.config.replay;
     text = `Replay of ${r.path}, session ${r.session_id} (recorded ${r.started_utc})`; cls = "info";
@@ -244,7 +263,7 @@ function updateNumbers(st) {
   const link = $("chip-link");
   link.textContent = `link: ${st.link}`;
   link.className = "chip " + (st.link === "ok" ? "ok" : "bad");
-  $("btn-estop").classList.toggle("engaged", !!st.estop);
+  $("btn-estop").classList.toggle("engaged", !!st.estop || !!st.estop_pending);
   refreshBanner();
   if (st.replay) {
     const r = st.replay;
