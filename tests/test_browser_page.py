@@ -427,3 +427,36 @@ def test_replay_on_the_page(browser, tmp_path):
             assert p.console_errors == []
         finally:
             p.close()
+
+
+def test_a_stalled_recording_is_shown_on_the_page(browser, tmp_path):
+    # A recorder that cannot write (here: another program holds the file's lock) keeps its
+    # rows and retries; the page must say so instead of recording nothing in silence.
+    import sqlite3
+
+    from softcath.store import Recorder
+
+    db = tmp_path / "live.db"
+    recorder = Recorder(db, commit_interval_s=0.05)
+    session = make_session(silence_s=5.0, recorder=recorder)
+    with live_server(session) as srv:
+        p = Page(browser, srv.url)
+        try:
+            p.wait("window.softcath.state.recording && "
+                   "window.softcath.state.recording.state === 'ok'")
+            assert p.page.locator("#chip-rec").inner_text().startswith("rec: ok")
+            other = sqlite3.connect(db, timeout=5)
+            other.execute("BEGIN EXCLUSIVE")
+            try:
+                p.wait("document.getElementById('chip-rec').textContent.includes('RETRYING')")
+                p.wait("document.getElementById('banner').textContent.includes('RECORDING')")
+                assert "locked" in p.page.locator("#banner").inner_text()
+            finally:
+                other.rollback()
+                other.close()
+            p.wait("window.softcath.state.recording.state === 'ok'")
+            p.wait("document.getElementById('banner').hidden")
+            assert p.console_errors == []
+        finally:
+            p.close()
+    assert recorder.rows_dropped == 0

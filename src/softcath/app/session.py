@@ -399,7 +399,16 @@ class TeleopSession:
             out["link"] = "lost"
         out["mode"] = self.mode
         out["vent_reason"] = vent_reason if out["estop"] or vent_reason else None
+        out["recording"] = self._recording_status()
         return out
+
+    def _recording_status(self) -> dict[str, Any] | None:
+        """What the page shows of the recording: its state, counts, and why it struggles."""
+        if self.recorder is None:
+            return None
+        st = self.recorder.stats()
+        return {key: st[key] for key in ("state", "rows_written", "rows_pending",
+                                         "rows_dropped", "error")}
 
     def workspace(self) -> dict[str, Any] | None:
         """The projected workspace hexagon the loop's inverse kinematics uses, in mm."""

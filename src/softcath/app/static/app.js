@@ -228,6 +228,10 @@ function refreshBanner() {
     text = st.vent_reason === "silence"
       ? `VENTED: no command from any page for ${S.config ? S.config.silence_s : "?"} s — press Reset to resume`
       : "E-STOP: every muscle vented — press Reset to resume";
+  } else if (st && st.recording && st.recording.state === "retrying") {
+    text = `RECORDING STALLED: ${st.recording.error} — ${st.recording.rows_pending} steps waiting` +
+      (st.recording.rows_dropped ? `, ${st.recording.rows_dropped} dropped` : "");
+    cls = "warn";
   } else if (flashText && performance.now() < flashUntil) { text = flashText; cls = flashCls; }
   else if (S.config && S.config.mode === "replay" && S.config.replay) {
     const r = S.config.replay;
@@ -239,6 +243,18 @@ function refreshBanner() {
   const wsChip = $("chip-ws");
   wsChip.textContent = S.connected ? "server: connected" : "server: disconnected";
   wsChip.className = "chip " + (S.connected ? "ok" : "bad");
+}
+
+// The recording is never lost without the page saying so: the chip names its state
+// and counts every dropped step; a stalled writer also raises the banner.
+function showRecording(r) {
+  const chip = $("chip-rec");
+  chip.hidden = !r;
+  if (!r) return;
+  const dropped = r.rows_dropped ? ` · ${r.rows_dropped} dropped` : "";
+  chip.textContent = r.state === "retrying" ? `rec: RETRYING${dropped}` : `rec: ${r.state}${dropped}`;
+  chip.className = "chip " + (r.state === "ok" ? "ok" : "bad");
+  chip.title = r.error ? `session recording: ${r.error}` : `session recording: ${r.rows_written} steps written`;
 }
 
 // ------------------------------------------------------------------ drawing
@@ -263,6 +279,7 @@ function updateNumbers(st) {
   const link = $("chip-link");
   link.textContent = `link: ${st.link}`;
   link.className = "chip " + (st.link === "ok" ? "ok" : "bad");
+  showRecording(st.recording);
   $("btn-estop").classList.toggle("engaged", !!st.estop || !!st.estop_pending);
   refreshBanner();
   if (st.replay) {
