@@ -18,14 +18,15 @@ from softcath import PAPER_PROTOTYPE
 from softcath.mpam import MODELS, get_model
 from softcath.paper import condition, paper
 from softcath.plotting import pyplot, save_figure
+from softcath.units import KPA, MM
 
 out_dir = Path(sys.argv[1] if len(sys.argv) > 1
                else os.environ.get("SOFTCATH_EXAMPLES_OUT", "out/examples"))
 muscle = PAPER_PROTOTYPE.muscle                 # SI: metres, pascals
-p = condition("p_100psi") * 1e3                 # 689.4 kPa -> Pa (Table 1's pressure)
+p = condition("p_100psi") * KPA                # 689.4 kPa -> Pa (Table 1's pressure)
 load = condition("load_table1")                 # 1.69 N, Table 1's first load
 
-print(f"45 mm MPAM at {p / 1e3:.1f} kPa (paper: {paper('mpam.free_contraction').value} mm "
+print(f"45 mm MPAM at {p / KPA:.1f} kPa (paper: {paper('mpam.free_contraction').value} mm "
       f"free, {paper('mpam.loaded_contraction').value} mm under {load} N)")
 print(f"{'model':<10}{'free_mm':>9}{'loaded_mm':>11}{'phase':>13}{'critical_kPa':>14}")
 for name in MODELS:
@@ -33,17 +34,17 @@ for name in MODELS:
     free = float(model.contraction(muscle, p))          # no axial load
     state = model.state(muscle, p, load)                # the full solution under load
     if not state.converged:                             # a solver that fails says so
-        raise SystemExit(f"{name}: the model did not converge at {p / 1e3} kPa")
-    print(f"{name:<10}{free * 1e3:>9.3f}{float(state.contraction) * 1e3:>11.3f}"
-          f"{str(state.phase):>13}{float(state.critical_pressure) / 1e3:>14.1f}")
+        raise SystemExit(f"{name}: the model did not converge at {p / KPA} kPa")
+    print(f"{name:<10}{free / MM:>9.3f}{float(state.contraction) / MM:>11.3f}"
+          f"{str(state.phase):>13}{float(state.critical_pressure) / KPA:>14.1f}")
 
 # Every model takes arrays: one call gives the whole curve.
 pressures = np.linspace(0.0, PAPER_PROTOTYPE.max_pressure, 120)
 plt = pyplot()                                          # matplotlib on Agg (headless)
 fig, ax = plt.subplots(figsize=(6.5, 4.2))
 for name in MODELS:
-    ax.plot(pressures / 1e3, get_model(name).contraction(muscle, pressures) * 1e3, label=name)
-ax.plot([p / 1e3], [paper("mpam.free_contraction").value], "ks", label="paper, free (Table 1)")
+    ax.plot(pressures / KPA, get_model(name).contraction(muscle, pressures) / MM, label=name)
+ax.plot([p / KPA], [paper("mpam.free_contraction").value], "ks", label="paper, free (Table 1)")
 ax.set(xlabel="pressure (kPa)", ylabel="free contraction (mm)",
        title="45 mm MPAM: the four models")
 ax.grid(alpha=0.3)

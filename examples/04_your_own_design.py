@@ -22,10 +22,10 @@ from softcath import PAPER_PROTOTYPE
 from softcath.design import design_to_dict, load_design, save_design
 from softcath.kinematics import workspace
 from softcath.plotting import legend_below, pyplot, save_figure
+from softcath.units import MM  # x / MM: metres in mm
 
 out_dir = Path(sys.argv[1] if len(sys.argv) > 1
                else os.environ.get("SOFTCATH_EXAMPLES_OUT", "out/examples"))
-MM = 1e3
 
 # Fields are SI: 40 mm -> 0.040 m, 30 degrees -> radians. A value out of range
 # (say a braid angle at or above the 54.7 deg locking angle) raises InputError.
@@ -46,11 +46,11 @@ print(f"{'design':<10}{'A_R_mm':>8}{'max_radial_mm':>15}{'max_deflection_mm':>19
 for label, design in (("paper", PAPER_PROTOTYPE), ("mine", loaded)):
     # 25 x 25 pressures per muscle pair (the command line's default is 58).
     ws = workspace(design, samples=25)
-    print(f"{label:<10}{ws.A[0] * MM:>8.2f}{ws.max_radial * MM:>15.2f}"
-          f"{ws.max_deflection * MM:>19.2f}  {ws.converged}")
-    hexagon = np.vstack([ws.hexagon, ws.hexagon[:1]]) * MM      # close the outline
+    print(f"{label:<10}{ws.A[0] / MM:>8.2f}{ws.max_radial / MM:>15.2f}"
+          f"{ws.max_deflection / MM:>19.2f}  {ws.converged}")
+    hexagon = np.vstack([ws.hexagon, ws.hexagon[:1]]) / MM      # close the outline
     line, = ax.plot(hexagon[:, 0], hexagon[:, 1], label=f"{label}: hexagon (Fig. 21)")
-    ax.plot(ws.projected[:, 0] * MM, ws.projected[:, 1] * MM, ".", ms=1,
+    ax.plot(ws.projected[:, 0] / MM, ws.projected[:, 1] / MM, ".", ms=1,
             color=line.get_color(), alpha=0.3)
 ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal", title="front-view workspace")
 ax.grid(alpha=0.3)

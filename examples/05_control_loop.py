@@ -18,9 +18,9 @@ from softcath import PAPER_PROTOTYPE
 from softcath.control import ControlLoop
 from softcath.hardware import open_backend
 from softcath.kinematics import solve_pose
+from softcath.units import KPA, MM  # x / MM: metres in mm; x / KPA: Pa in kPa
 
 design = PAPER_PROTOTYPE
-MM, KPA = 1e3, 1e-3
 path = [(0, 0), (300, 0), (300, 300), (-200, 250), (-200, -300)]   # stick units, +-512
 HOLD_S = 0.2                                                        # per stick position
 
@@ -41,19 +41,19 @@ with open_backend("sim", design) as backend:
             time.sleep(HOLD_S)
             rec = loop.latest()                    # the most recent StepRecord (SI units)
             print(f"{rec.time_s:>5.2f} {str(rec.stick):>11} {rec.sector_name:>4} "
-                  + "".join(f"{p * KPA:>7.1f}" for p in rec.setpoints_pa) + " "
-                  + "".join(f"{p * KPA:>7.1f}" for p in rec.measured_pa) + " "
-                  + "".join(f"{c * MM:>7.2f}" for c in rec.tip_m[:2]))
+                  + "".join(f"{p / KPA:>7.1f}" for p in rec.setpoints_pa) + " "
+                  + "".join(f"{p / KPA:>7.1f}" for p in rec.measured_pa) + " "
+                  + "".join(f"{c / MM:>7.2f}" for c in rec.tip_m[:2]))
     finally:
         stats = loop.stop()                        # the last set-points stay applied
     # The last set-points stay applied; after 0.5 s more (ten 50 ms time
     # constants) the simulated plant has settled on them.
     time.sleep(0.5)
     state = backend.read()
-    print("final set-points kPa: " + " ".join(f"{p * KPA:.1f}" for p in state.setpoints_pa))
-    print("final measured kPa:   " + " ".join(f"{p * KPA:.1f}" for p in state.measured_pa))
+    print("final set-points kPa: " + " ".join(f"{p / KPA:.1f}" for p in state.setpoints_pa))
+    print("final measured kPa:   " + " ".join(f"{p / KPA:.1f}" for p in state.measured_pa))
     backend.estop()                                # vent every muscle before closing
-    print(f"after E-stop, set-points kPa: {np.round(backend.read().setpoints_pa * KPA, 1)}")
+    print(f"after E-stop, set-points kPa: {np.round(backend.read().setpoints_pa / KPA, 1)}")
 
 print(f"\nloop: {stats.steps} ticks run of {stats.ticks} due at {stats.rate_hz:.0f} Hz, "
       f"{stats.missed} missed ({stats.missed_fraction:.1%}); "

@@ -31,11 +31,10 @@ from softcath.kinematics import (
 )
 from softcath.kinematics import segments as seg
 from softcath.kinematics.equilibrium import DeflectionTable
+from softcath.units import KPA, MM
 
 D = PAPER_PROTOTYPE
 N, L0, A = D.segments, D.backbone_length, D.muscle_offset
-MM = 1e-3
-KPA = 1e3
 
 # Table 1 (section 4.1): 7.6 mm free, 6.9 mm under 1.69 N, at 689.4 kPa.
 _SLOPE = (7.6 - 6.9) / 1.69  # mm per N

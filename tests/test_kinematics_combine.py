@@ -33,12 +33,11 @@ from softcath.kinematics import (
     solve_pose,
     workspace,
 )
+from softcath.units import KPA, MM
 from test_kinematics import table1_contraction
 
 D = PAPER_PROTOTYPE
 N, L0, A = D.segments, D.backbone_length, D.muscle_offset
-MM = 1e-3
-KPA = 1e3
 PMAX = D.max_pressure  # 827 kPa, section 1 / design.py
 
 

@@ -19,10 +19,9 @@ from softcath.kinematics import (
     workspace,
 )
 from softcath.kinematics.equilibrium import default_contraction
+from softcath.units import KPA, MM
 
 D = PAPER_PROTOTYPE
-MM = 1e-3
-KPA = 1e3
 
 
 @pytest.fixture(scope="module")

@@ -29,6 +29,7 @@ from typing import Any
 
 from .errors import InputError, check_writable_path, format_interval
 from .fileio import write_private_text
+from .units import KPA, MM, MPA
 
 __all__ = [
     "MuscleGeometry",
@@ -105,27 +106,27 @@ class MuscleGeometry:
     :attr:`turns`).
     """
 
-    length: float = _q("mm", 1e-3, "initial length l_0 of the silicone tube", low=0.0,
+    length: float = _q("mm", MM, "initial length l_0 of the silicone tube", low=0.0,
                        low_open=True)
-    inner_radius: float = _q("mm", 1e-3, "inner radius r_i of the silicone tube", low=0.0,
+    inner_radius: float = _q("mm", MM, "inner radius r_i of the silicone tube", low=0.0,
                              low_open=True)
-    outer_radius: float = _q("mm", 1e-3, "outer radius r_o of the silicone tube", low=0.0,
+    outer_radius: float = _q("mm", MM, "outer radius r_o of the silicone tube", low=0.0,
                              low_open=True)
-    strand_radius: float = _q("mm", 1e-3, "radius r_n of one braid strand", low=0.0,
+    strand_radius: float = _q("mm", MM, "radius r_n of one braid strand", low=0.0,
                               low_open=True)
     strand_count: int = _q("", 1.0, "number m of braid strands", low=1.0)
     braid_angle: float = _q("deg", math.pi / 180, "initial braid angle theta_0 from the axis",
                             low=0.0, high=LOCKING_ANGLE, low_open=True, high_open=True)
-    frustum_length: float = _q("mm", 1e-3, "length phi of each conical end frustum", low=0.0)
-    bladder_modulus: float = _q("MPa", 1e6, "Young's modulus E of the silicone bladder",
+    frustum_length: float = _q("mm", MM, "length phi of each conical end frustum", low=0.0)
+    bladder_modulus: float = _q("MPa", MPA, "Young's modulus E of the silicone bladder",
                                 low=0.0, low_open=True)
     poisson_ratio: float = _q("", 1.0, "Poisson ratio nu of the silicone bladder", low=0.0,
                               high=0.5, high_open=True)
-    braid_modulus: float = _q("MPa", 1e6, "Young's modulus E_nyl of one braid strand",
+    braid_modulus: float = _q("MPa", MPA, "Young's modulus E_nyl of one braid strand",
                               low=0.0, low_open=True)
-    initial_gap: float = _q("mm", 1e-3, "initial radial gap delta between tube and braid",
+    initial_gap: float = _q("mm", MM, "initial radial gap delta between tube and braid",
                             low=0.0)
-    frustum_growth: float = _q("N/mm", 1e3, "kappa in phi_hat = F / kappa (inf: no growth)",
+    frustum_growth: float = _q("N/mm", 1 / MM, "kappa in phi_hat = F / kappa (inf: no growth)",
                                low=0.0, low_open=True, default=math.inf)
     # Not in the paper's list of symbols: its F_u includes "static friction"
     # (section 3.1); softcath.mpam.thick_cylinder uses it for the load path.
@@ -147,13 +148,13 @@ class MuscleGeometry:
         _validate(self)
         if self.inner_radius >= self.outer_radius:
             raise InputError(
-                f"inner_radius = {self.inner_radius * 1e3:.6g} mm must be smaller than "
-                f"outer_radius = {self.outer_radius * 1e3:.6g} mm"
+                f"inner_radius = {self.inner_radius / MM:.6g} mm must be smaller than "
+                f"outer_radius = {self.outer_radius / MM:.6g} mm"
             )
         if self.length <= 2 * self.frustum_length:
             raise InputError(
-                f"length = {self.length * 1e3:.6g} mm must exceed twice frustum_length "
-                f"({2 * self.frustum_length * 1e3:.6g} mm)"
+                f"length = {self.length / MM:.6g} mm must exceed twice frustum_length "
+                f"({2 * self.frustum_length / MM:.6g} mm)"
             )
 
     @property
@@ -186,23 +187,23 @@ class EndEffectorDesign:
     """
 
     muscle: MuscleGeometry
-    backbone_length: float = _q("mm", 1e-3, "length l_0 of the backbone in the segment model",
+    backbone_length: float = _q("mm", MM, "length l_0 of the backbone in the segment model",
                                 low=0.0, low_open=True)
-    beam_length: float = _q("mm", 1e-3, "cantilever length L in delta_e = M L^2 / 3 EI",
+    beam_length: float = _q("mm", MM, "cantilever length L in delta_e = M L^2 / 3 EI",
                             low=0.0, low_open=True)
-    muscle_offset: float = _q("mm", 1e-3, "distance a from the backbone to each muscle",
+    muscle_offset: float = _q("mm", MM, "distance a from the backbone to each muscle",
                               low=0.0, low_open=True)
-    flexural_rigidity: float = _q("N mm^2", 1e-6, "flexural rigidity EI of the end-effector",
+    flexural_rigidity: float = _q("N mm^2", MM * MM, "flexural rigidity EI of the end-effector",
                                   low=0.0, low_open=True)
     muscle_angles: tuple[float, float, float] = _q(
         "deg", math.pi / 180, "directions of muscles R, G, B from +x", low=-2 * math.pi,
         high=2 * math.pi)
     segments: int = _q("", 1.0, "number n of backbone segments", low=1.0, high=MAX_SEGMENTS)
-    max_pressure: float = _q("kPa", 1e3, "largest pressure ever sent to a valve", low=0.0,
+    max_pressure: float = _q("kPa", KPA, "largest pressure ever sent to a valve", low=0.0,
                              low_open=True)
-    transducer_range: float = _q("kPa", 1e3, "full scale of the pressure transducer",
+    transducer_range: float = _q("kPa", KPA, "full scale of the pressure transducer",
                                  low=0.0, low_open=True)
-    min_working_pressure: float = _q("kPa", 1e3, "smallest useful pressure of a used muscle",
+    min_working_pressure: float = _q("kPa", KPA, "smallest useful pressure of a used muscle",
                                      low=0.0)
 
     def __post_init__(self) -> None:
@@ -219,13 +220,13 @@ class EndEffectorDesign:
         _validate(self)
         if self.max_pressure > self.transducer_range:
             raise InputError(
-                f"max_pressure = {self.max_pressure / 1e3:.6g} kPa exceeds transducer_range "
-                f"= {self.transducer_range / 1e3:.6g} kPa"
+                f"max_pressure = {self.max_pressure / KPA:.6g} kPa exceeds transducer_range "
+                f"= {self.transducer_range / KPA:.6g} kPa"
             )
         if self.min_working_pressure >= self.max_pressure:
             raise InputError(
-                f"min_working_pressure = {self.min_working_pressure / 1e3:.6g} kPa must be "
-                f"below max_pressure = {self.max_pressure / 1e3:.6g} kPa"
+                f"min_working_pressure = {self.min_working_pressure / KPA:.6g} kPa must be "
+                f"below max_pressure = {self.max_pressure / KPA:.6g} kPa"
             )
 
     def replace(self, **changes: Any) -> EndEffectorDesign:

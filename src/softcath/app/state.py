@@ -15,6 +15,7 @@ import numpy as np
 
 from ..control.stick import STICK_FULL_SCALE
 from ..design import MUSCLE_NAMES, EndEffectorDesign
+from ..units import KPA, MM
 
 __all__ = ["state_dict", "empty_state", "design_summary", "workspace_dict"]
 
@@ -22,11 +23,11 @@ __all__ = ["state_dict", "empty_state", "design_summary", "workspace_dict"]
 def _mm(v, nd: int = 3) -> list:
     # Micrometre resolution is far below what the model or the page can show and
     # keeps each WebSocket frame small.
-    return np.round(np.asarray(v, dtype=float) * 1e3, nd).tolist()
+    return np.round(np.asarray(v, dtype=float) / MM, nd).tolist()
 
 
 def _kpa(v, nd: int = 2) -> list:
-    return np.round(np.asarray(v, dtype=float) / 1e3, nd).tolist()
+    return np.round(np.asarray(v, dtype=float) / KPA, nd).tolist()
 
 
 def _clean(values: list) -> list:
@@ -113,12 +114,12 @@ def design_summary(design: EndEffectorDesign) -> dict[str, Any]:
     return {
         "muscles": list(MUSCLE_NAMES),
         "muscle_angles_deg": [round(math.degrees(a), 6) for a in design.muscle_angles],
-        "muscle_offset_mm": design.muscle_offset * 1e3,
-        "muscle_length_mm": design.muscle.length * 1e3,
-        "backbone_length_mm": design.backbone_length * 1e3,
+        "muscle_offset_mm": design.muscle_offset / MM,
+        "muscle_length_mm": design.muscle.length / MM,
+        "backbone_length_mm": design.backbone_length / MM,
         "segments": design.segments,
-        "max_pressure_kpa": design.max_pressure / 1e3,
-        "transducer_range_kpa": design.transducer_range / 1e3,
+        "max_pressure_kpa": design.max_pressure / KPA,
+        "transducer_range_kpa": design.transducer_range / KPA,
     }
 
 
@@ -132,8 +133,8 @@ def workspace_dict(workspace: Any) -> dict[str, Any]:
         "vertices_mm": _mm(workspace.vertices_m),
         "reach_mm": _mm(workspace.reach_m),
         "directions_deg": np.round(np.degrees(workspace.directions_rad), 6).tolist(),
-        "radius_mm": round(workspace.radius_m * 1e3, 6),
-        "inradius_mm": round(workspace.inradius_m * 1e3, 6),
-        "stick_mm_per_unit": workspace.stick_scale_m(STICK_FULL_SCALE) * 1e3,
+        "radius_mm": round(workspace.radius_m / MM, 6),
+        "inradius_mm": round(workspace.inradius_m / MM, 6),
+        "stick_mm_per_unit": workspace.stick_scale_m(STICK_FULL_SCALE) / MM,
         "stick_full_scale": STICK_FULL_SCALE,
     }

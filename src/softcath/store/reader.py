@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..units import KPA, MM
 from .database import open_for_reading
 from .schema import STEP_COLUMNS
 
@@ -140,7 +141,7 @@ def _decode_backbone(blob: bytes | None) -> np.ndarray | None:
     arr = np.frombuffer(blob, dtype="<f4")
     if arr.size % 3:
         return None
-    return arr.reshape(-1, 3).astype(float) * 1e-3
+    return arr.reshape(-1, 3).astype(float) * MM
 
 
 class Recording:
@@ -324,7 +325,7 @@ def _step_table(sid: int, rows: list[tuple], backbone: bool) -> StepTable:
             np.zeros((0, len(names)))
         return arr
 
-    mm, kpa = 1e-3, 1e3
+    mm, kpa = MM, KPA
     sector = np.array([-1 if r[ix["sector"]] is None else r[ix["sector"]] for r in rows],
                       dtype=int)
     return StepTable(

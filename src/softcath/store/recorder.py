@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
+from ..units import KPA, MM
 from .database import open_for_writing
 from .schema import STEP_COLUMNS
 
@@ -75,17 +76,17 @@ def step_row(session_id: int, seq: int, rec: Any, *, backbone: bool = True) -> t
     ``link_ok``, ``flags``).
     """
     stick = rec.stick if rec.stick is not None else (None, None)
-    target = np.asarray(rec.target_m, dtype=float) * 1e3
-    reached = np.asarray(rec.reached_m, dtype=float) * 1e3
-    setp = np.asarray(rec.setpoints_pa, dtype=float) / 1e3
-    meas = np.asarray(rec.measured_pa, dtype=float) / 1e3
-    tip = np.asarray(rec.tip_m, dtype=float) * 1e3
+    target = np.asarray(rec.target_m, dtype=float) / MM
+    reached = np.asarray(rec.reached_m, dtype=float) / MM
+    setp = np.asarray(rec.setpoints_pa, dtype=float) / KPA
+    meas = np.asarray(rec.measured_pa, dtype=float) / KPA
+    tip = np.asarray(rec.tip_m, dtype=float) / MM
     pred = getattr(rec, "predicted_tip_m", None)
-    pred = np.full(3, np.nan) if pred is None else np.asarray(pred, dtype=float) * 1e3
+    pred = np.full(3, np.nan) if pred is None else np.asarray(pred, dtype=float) / MM
     blob = None
     bb = getattr(rec, "backbone_m", None)
     if backbone and bb is not None:
-        blob = (np.asarray(bb, dtype=float) * 1e3).astype("<f4").tobytes()
+        blob = (np.asarray(bb, dtype=float) / MM).astype("<f4").tobytes()
     sector = getattr(rec, "sector", None)
     return (
         session_id, seq, float(rec.time_s),
