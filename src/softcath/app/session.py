@@ -414,7 +414,9 @@ class TeleopSession:
         """The projected workspace hexagon the loop's inverse kinematics uses, in mm."""
         solver = getattr(self.loop, "solver", None)
         ws = getattr(solver, "workspace", None)
-        return None if ws is None else workspace_dict(ws)
+        if ws is None:
+            return None
+        return workspace_dict(ws, solver if hasattr(solver, "surface") else None)
 
     def config(self) -> dict[str, Any]:
         """What the page needs once: mode, back-end, design, rates, safety settings."""

@@ -123,13 +123,46 @@ def design_summary(design: EndEffectorDesign) -> dict[str, Any]:
     }
 
 
-def workspace_dict(workspace: Any) -> dict[str, Any]:
+def clamp_outline_m(solver: Any, points: int = 24) -> np.ndarray:
+    """The outline (n, 2) m the model-based IK clamps an outside target onto.
+
+    A target beyond reach is moved along its ray until one muscle of its pair is
+    at the maximum pressure (softcath.inverse.model): the region's edge is one
+    muscle at the maximum and the other anywhere from off to the maximum. The
+    A_i e_i hexagon (Fig. 21) joins its corners by straight lines, and the real
+    edge bulges past it by up to a millimetre, so the page draws this one (on
+    the solver's pair tables) and a clamped point lands on what is drawn.
+    """
+    from ..inverse.hexagon import SECTOR_PAIRS
+
+    hi = float(solver.design.max_pressure)
+    lows = [t.first_pressure_pa for t in solver.tables.tables]
+    rows = []
+    for i, j in SECTOR_PAIRS:
+        for held, free in ((i, j), (j, i)):
+            free_p = np.concatenate([[0.0], np.linspace(lows[free], hi, points)])
+            p = np.zeros((free_p.size, 3))
+            p[:, held] = hi
+            p[:, free] = free_p
+            rows.append(p)
+    xy = solver.surface.tips(np.vstack(rows))[:, :2]
+    # The region is star-shaped about the rest position: order the edge by angle, and
+    # keep each corner (both muscles at the maximum, met from both sides) once.
+    xy = xy[np.argsort(np.arctan2(xy[:, 1], xy[:, 0]))]
+    keep = np.r_[True, np.linalg.norm(np.diff(xy, axis=0), axis=1) > 1e-9]
+    return xy[keep]
+
+
+def workspace_dict(workspace: Any, solver: Any = None) -> dict[str, Any]:
     """The projected hexagon (``softcath.inverse.ProjectedWorkspace``) in mm (Fig. 21).
 
     ``stick_mm_per_unit`` is the paper's scale, max{A_i, ||A_i e_i + A_j e_j||} / 512
-    (section 5.2): the page maps the on-screen stick with it.
+    (section 5.2): the page maps the on-screen stick with it. With the loop's
+    ``solver``, ``outline_mm`` is the edge its model-based IK clamps onto
+    (:func:`clamp_outline_m`).
     """
-    return {
+    extra = {} if solver is None else {"outline_mm": _mm(clamp_outline_m(solver))}
+    return {**extra,
         "vertices_mm": _mm(workspace.vertices_m),
         "reach_mm": _mm(workspace.reach_m),
         "directions_deg": np.round(np.degrees(workspace.directions_rad), 6).tolist(),

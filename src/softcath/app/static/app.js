@@ -132,7 +132,7 @@ $("btn-reset").addEventListener("click", () => {
 setInterval(() => send({ type: "heartbeat" }), 100);
 setInterval(() => send({ type: "ping", t_ms: performance.now() }), 1000);
 document.addEventListener("visibilitychange", () => {
-  if (document.hidden) pushStick(0, 0);  // a hidden page should not hold the tip deflected
+  if (document.hidden) pad.set(0, 0);  // a hidden page should not hold the tip deflected
 });
 
 // ------------------------------------------------------------------ keyboard
@@ -164,7 +164,7 @@ function keyboardTick(now, shift) {
   const dy = (keys.has("ArrowUp") ? 1 : 0) - (keys.has("ArrowDown") ? 1 : 0);
   kb.v[0] = Math.max(-FULL, Math.min(FULL, kb.v[0] + dx * rate * dt));
   kb.v[1] = Math.max(-FULL, Math.min(FULL, kb.v[1] + dy * rate * dt));
-  pushStick(kb.v[0], kb.v[1], now);
+  pad.set(Math.round(kb.v[0]), Math.round(kb.v[1]), now);  // the knob moves with the keys
 }
 let shiftDown = false;
 window.addEventListener("keydown", e => { shiftDown = e.shiftKey; });
@@ -184,7 +184,7 @@ function gamepadTick() {
   if (Math.hypot(ax, ay) < 0.1) { ax = 0; ay = 0; }
   const v = [Math.round(ax * FULL), Math.round(ay * FULL)];
   if (!gpLast || v[0] !== gpLast[0] || v[1] !== gpLast[1]) {
-    if (gpLast !== null || v[0] || v[1]) pushStick(v[0], v[1], gp.timestamp || performance.now());
+    if (gpLast !== null || v[0] || v[1]) pad.set(v[0], v[1], gp.timestamp || performance.now());
     gpLast = v;
   }
   const b = gp.buttons && gp.buttons[1] && gp.buttons[1].pressed;
@@ -240,6 +240,12 @@ function refreshBanner() {
   b.hidden = text === null;
   b.className = "banner " + cls;
   if (text !== null) b.textContent = text;
+  if (!S.connected) {
+    // Without the server nothing is known of the link: never leave a stale "ok" up.
+    const link = $("chip-link");
+    link.textContent = "link: unknown";
+    link.className = "chip bad";
+  }
   const wsChip = $("chip-ws");
   wsChip.textContent = S.connected ? "server: connected" : "server: disconnected";
   wsChip.className = "chip " + (S.connected ? "ok" : "bad");
@@ -264,7 +270,7 @@ let fpsCount = 0, stCount = 0, fpsT0 = performance.now(), stAt0 = 0;
 function updateNumbers(st) {
   $("num-target").textContent = st.target_mm[0] === null ? "–" : `${fmt(st.target_mm[0])}, ${fmt(st.target_mm[1])} mm`;
   $("num-reached").textContent = st.reached_mm[0] === null ? "–" :
-    `${fmt(st.reached_mm[0])}, ${fmt(st.reached_mm[1])} mm${st.clamped ? " (moved onto the hexagon)" : ""}`;
+    `${fmt(st.reached_mm[0])}, ${fmt(st.reached_mm[1])} mm${st.clamped ? " (moved onto the workspace edge)" : ""}`;
   const tip = st.tip_mm;
   const tipText = tip[0] === null ? "–" : `${fmt(tip[0])}, ${fmt(tip[1])}, ${fmt(tip[2])} mm`;
   $("num-tip").textContent = tipText;

@@ -1,6 +1,7 @@
-// Front view of the workspace (paper, Fig. 21 and 25): the projected hexagon
-// spanned by A_i e_i, the square the thumb-stick covers, the target, the point
-// reached after clamping to the hexagon, and the tip's projection.
+// Front view of the workspace (paper, Fig. 21 and 25): the region the inverse
+// kinematics can reach (and the projected hexagon spanned by A_i e_i), the square
+// the thumb-stick covers, the target, the point reached after clamping onto that
+// region, and the tip's projection.
 // Seen along +z (from the base toward the tip): x to the right, y up.
 
 import { MUSCLE_COLORS } from "./view3d.js";
@@ -77,15 +78,28 @@ export class FrontView {
       const p0 = this.project(-r, r), p1 = this.project(r, -r);
       ctx.strokeRect(p0[0], p0[1], p1[0] - p0[0], p1[1] - p0[1]);
       ctx.setLineDash([]);
-      // The hexagon.
-      ctx.beginPath();
-      ws.vertices_mm.forEach((v, i) => { const p = this.project(v[0], v[1]); i ? ctx.lineTo(p[0], p[1]) : ctx.moveTo(p[0], p[1]); });
-      ctx.closePath();
+      // The reachable region: the edge the inverse kinematics clamps a target onto
+      // (outline_mm, one muscle at the maximum), so a clamped point lands on the line
+      // drawn. The A_i e_i hexagon of Fig. 21 joins its corners straight: dashed.
+      const path = pts => {
+        ctx.beginPath();
+        pts.forEach((v, i) => { const p = this.project(v[0], v[1]); i ? ctx.lineTo(p[0], p[1]) : ctx.moveTo(p[0], p[1]); });
+        ctx.closePath();
+      };
+      path(ws.outline_mm || ws.vertices_mm);
       ctx.fillStyle = "rgba(62,142,247,0.08)";
       ctx.fill();
       ctx.strokeStyle = "#5f7896";
       ctx.lineWidth = 1.5 * dpr;
       ctx.stroke();
+      if (ws.outline_mm) {
+        path(ws.vertices_mm);
+        ctx.setLineDash([3 * dpr, 3 * dpr]);
+        ctx.strokeStyle = "#3d4f64";
+        ctx.lineWidth = 1 * dpr;
+        ctx.stroke();
+        ctx.setLineDash([]);
+      }
       // A_i e_i for each muscle, in its colour.
       const names = (this.design && this.design.muscles) || ["R", "G", "B"];
       ws.reach_mm.forEach((A, i) => {

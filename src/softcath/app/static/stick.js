@@ -3,6 +3,9 @@
 // It springs back to centre when released, as a real thumb-stick does.
 
 export const FULL = 512;
+// How far the knob's centre travels from the pad's centre at full scale, in % of
+// the pad: the knob is 22 % wide (style.css), so 50 - 11 keeps it inside the pad.
+const TRAVEL = 39;
 
 export class StickPad {
   constructor(el, knob, ghost, onMove) {
@@ -46,8 +49,8 @@ export class StickPad {
     const r = this.el.getBoundingClientRect();
     const nx = ((e.clientX - r.left) / r.width) * 2 - 1;
     const ny = 1 - ((e.clientY - r.top) / r.height) * 2;
-    // The pad's edge is 6 % in from the border (the cross-hair's ends): full scale there.
-    const k = 1 / 0.88;
+    // Full scale where the knob's centre stops (TRAVEL): the knob stays under the finger.
+    const k = 50 / TRAVEL;
     this.set(Math.round(Math.max(-1, Math.min(1, nx * k)) * FULL),
              Math.round(Math.max(-1, Math.min(1, ny * k)) * FULL), e.timeStamp);
   }
@@ -62,7 +65,7 @@ export class StickPad {
   showServer(x, y) { this._place(this.ghost, x, y); }
 
   _place(node, x, y) {
-    const fx = 50 + (x / FULL) * 44, fy = 50 - (y / FULL) * 44;
+    const fx = 50 + (x / FULL) * TRAVEL, fy = 50 - (y / FULL) * TRAVEL;
     node.style.left = fx + "%";
     node.style.top = fy + "%";
   }

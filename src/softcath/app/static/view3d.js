@@ -156,8 +156,9 @@ export class View3D {
       this._line([[g, -R, 0], [g, R, 0]], "#1f2a36", 1 * dpr);
       this._line([[-R, g, 0], [R, g, 0]], "#1f2a36", 1 * dpr);
     }
-    this._line([[0, 0, 0], [R, 0, 0]], "#a33", 1.5 * dpr);
-    this._line([[0, 0, 0], [0, R, 0]], "#3a3", 1.5 * dpr);
+    // Axes in neutral tones: red and green are the muscles R and G.
+    this._line([[0, 0, 0], [R, 0, 0]], "#9aa7b6", 1.5 * dpr);
+    this._line([[0, 0, 0], [0, R, 0]], "#9aa7b6", 1.5 * dpr, [6 * dpr, 3 * dpr]);
     this._line([[0, 0, 0], [0, 0, L * 1.15]], "#446", 1.5 * dpr, [4 * dpr, 4 * dpr]);
     ctx.fillStyle = "#8c9aab";
     ctx.font = `${11 * dpr}px system-ui, sans-serif`;

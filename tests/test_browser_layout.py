@@ -1,0 +1,144 @@
+"""The page's layout in a real browser (Debian's chromium, Playwright): what fits on a
+phone, where the knob is, what is drawn where a clamped target lands, what the link
+chip says when the server is gone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcath[web]'")
+httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
+playwright = pytest.importorskip("playwright.sync_api")
+
+from support.app import chromium_args, live_server, make_session, wait_for  # noqa: E402
+
+pytestmark = pytest.mark.browser
+
+READY = "() => !!(window.softcath && window.softcath.state && window.softcath.state.step >= 0)"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    exe, args = chromium_args()
+    with playwright.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe, args=args)
+        yield b
+        b.close()
+
+
+@pytest.fixture(scope="module")
+def server():
+    with live_server(make_session(silence_s=30.0)) as srv:
+        yield srv
+
+
+def open_page(browser, server, width=1280, height=800):
+    httpx.post(server.url + "api/reset")
+    ctx = browser.new_context(viewport={"width": width, "height": height})
+    page = ctx.new_page()
+    page.goto(server.url)
+    wait_for(lambda: page.evaluate(READY))
+    return ctx, page
+
+
+def box(page, selector):
+    return page.locator(selector).bounding_box()
+
+
+def centre(b):
+    return b["x"] + b["width"] / 2, b["y"] + b["height"] / 2
+
+
+def test_phone_shows_stick_and_gauges_above_the_fold(browser, server):
+    ctx, page = open_page(browser, server, 375, 667)  # an iPhone SE-sized screen
+    try:
+        for sel in ("#stick", "#gauges", "#btn-estop", "#view3d"):
+            b = box(page, sel)
+            assert b["y"] >= 0 and b["y"] + b["height"] <= 667, (sel, b)
+            assert b["x"] >= 0 and b["x"] + b["width"] <= 375, (sel, b)
+        assert box(page, "#stick")["width"] > 120  # still big enough for a thumb
+    finally:
+        ctx.close()
+
+
+def test_arrow_keys_move_the_knob_not_only_the_ghost(browser, server):
+    ctx, page = open_page(browser, server)
+    try:
+        pad = box(page, "#stick")
+        page.keyboard.down("ArrowRight")
+        wait_for(lambda: page.evaluate("() => window.softcath.lastSent && "
+                                       "window.softcath.lastSent[0] > 300"))
+        page.keyboard.up("ArrowRight")
+        kx, ky = centre(box(page, "#stick-knob"))
+        px, py = centre(pad)
+        x = page.evaluate("() => window.softcath.lastSent[0]")
+        # The knob sits where the keys put the stick: x / 512 of its travel (39 % of the pad).
+        assert kx - px == pytest.approx(x / 512 * 0.39 * pad["width"], abs=2)
+        assert ky == pytest.approx(py, abs=1)
+    finally:
+        ctx.close()
+
+
+def test_knob_at_full_deflection_stays_on_its_pad(browser, server):
+    ctx, page = open_page(browser, server)
+    try:
+        pad = box(page, "#stick")
+        cx, cy = centre(pad)
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        page.mouse.move(pad["x"] + pad["width"] + 40, pad["y"] + pad["height"] + 40, steps=8)
+        wait_for(lambda: page.evaluate("() => window.softcath.lastSent && "
+                                       "window.softcath.lastSent[0] === 512 && "
+                                       "window.softcath.lastSent[1] === -512"))
+        knob = box(page, "#stick-knob")
+        assert knob["x"] >= pad["x"] - 0.5 and knob["y"] >= pad["y"] - 0.5
+        assert knob["x"] + knob["width"] <= pad["x"] + pad["width"] + 0.5
+        assert knob["y"] + knob["height"] <= pad["y"] + pad["height"] + 0.5
+        page.mouse.up()
+    finally:
+        ctx.close()
+
+
+def _distance_to_polygon(q, poly) -> float:
+    a = np.asarray(poly, float)
+    b = np.roll(a, -1, axis=0)
+    a, b = a[np.any(a != b, axis=1)], b[np.any(a != b, axis=1)]
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", q - a, ab) / np.einsum("ij,ij->i", ab, ab), 0, 1)
+    return float(np.min(np.linalg.norm(a + t[:, None] * ab - q, axis=1)))
+
+
+def test_clamped_target_lands_on_the_drawn_outline(browser, server):
+    ctx, page = open_page(browser, server)
+    try:
+        ws = httpx.get(server.url + "api/workspace").json()
+        outline = ws["outline_mm"]
+        front = box(page, "#front")
+        for fx, fy in ((0.97, 0.5), (0.5, 0.97), (0.05, 0.1)):  # well outside, three sides
+            page.mouse.click(front["x"] + front["width"] * fx, front["y"] + front["height"] * fy)
+            st = wait_for(lambda: (s := page.evaluate("() => window.softcath.state"))
+                          ["clamped"] and s["stick"] is None and s)
+            reached = np.array(st["reached_mm"])
+            # On the outline the page draws (drawn to 1 um; the pair tables hold the
+            # model to 0.00023 mm). The straight hexagon misses it by up to ~0.3 mm here.
+            assert _distance_to_polygon(reached, outline) < 0.01
+            httpx.post(server.url + "api/reset")
+    finally:
+        ctx.close()
+
+
+def test_link_chip_not_left_ok_when_the_server_is_gone(browser):
+    with live_server(make_session(silence_s=5.0)) as srv:
+        ctx = browser.new_context()
+        page = ctx.new_page()
+        page.goto(srv.url)
+        wait_for(lambda: page.evaluate(READY))
+        assert page.locator("#chip-link").inner_text() == "link: ok"
+    try:
+        wait_for(lambda: page.locator("#chip-ws").inner_text() == "server: disconnected")
+        chip = page.locator("#chip-link")
+        assert chip.inner_text() == "link: unknown"
+        assert "bad" in chip.get_attribute("class")
+    finally:
+        ctx.close()
