@@ -52,7 +52,7 @@ class RecordingBackend(PressureBackend):
 @pytest.fixture
 def registry(monkeypatch):
     """The registry, restored after the test."""
-    monkeypatch.setattr(backend_module, "_REGISTRY", dict(backend_module._REGISTRY))
+    monkeypatch.setattr(backend_module, "_REGISTRY", backend_module._REGISTRY.copy())
     return backend_module._REGISTRY
 
 

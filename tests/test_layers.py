@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "src" / "softcath"
 
 #: Shared helpers any layer may use; they import no other part of softcath but each other.
-HELPERS = {"errors", "units", "plotting", "bench", "extras", "fileio"}
+HELPERS = {"errors", "units", "plotting", "bench", "extras", "fileio", "registry"}
 
 
 def _layers() -> dict[str, int]:

@@ -46,7 +46,7 @@ class LinearModel(BaseMuscleModel):
 @pytest.fixture
 def registry(monkeypatch):
     """The registry and its instances, restored after the test."""
-    monkeypatch.setattr(registry_module, "_REGISTRY", dict(registry_module._REGISTRY))
+    monkeypatch.setattr(registry_module, "_REGISTRY", registry_module._REGISTRY.copy())
     monkeypatch.setattr(registry_module, "_INSTANCES", dict(registry_module._INSTANCES))
     fast_contraction.cache_clear()
     yield registry_module._REGISTRY

@@ -10,6 +10,9 @@ import sys
 import numpy as np
 import pytest
 
+# The simulated device films itself through softcath.vision.
+pytest.importorskip("cv2", reason="needs the vision extra: pip install 'softcath[vision]'")
+
 from softcath import PAPER_PROTOTYPE
 from softcath.errors import InputError
 from softcath.sim import SimulatedDevice, draw_mismatch

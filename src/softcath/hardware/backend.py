@@ -13,7 +13,6 @@ docs/architecture.md, "Adding a pressure back-end", tells how to add one.
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,6 +21,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import InputError
+from ..registry import Registry
 
 __all__ = ["BackendState", "PressureBackend", "Opener", "open_backend", "register_backend",
            "backend_names", "clamp_setpoints"]
@@ -95,13 +95,7 @@ class PressureBackend(ABC):
 Opener = Callable[[EndEffectorDesign, str], PressureBackend]
 
 
-@dataclass(frozen=True)
-class _Entry:
-    opener: Opener | str   # a callable, or "module:function" imported on first use
-    usage: str             # how to name it on the command line (``serial:PORT``)
-
-
-_REGISTRY: dict[str, _Entry] = {}
+_REGISTRY = Registry("back-end", "package.module:function")
 
 
 def register_backend(name: str, opener: Opener | str, *, usage: str | None = None,
@@ -114,36 +108,19 @@ def register_backend(name: str, opener: Opener | str, *, usage: str | None = Non
     nothing until it is used. ``usage`` is how an error message names it
     (default: ``name``). Registering a taken name is refused unless ``replace``.
     """
-    if not name or not name.replace("_", "").replace("-", "").isalnum():
-        raise InputError(f"back-end name {name!r} must be letters, digits, '-' or '_'")
-    if name in _REGISTRY and not replace:
-        raise InputError(f"a back-end named {name!r} is already registered "
-                         "(pass replace=True to replace it)")
-    if isinstance(opener, str) and ":" not in opener:
-        raise InputError(f"opener {opener!r} must be 'package.module:function'")
-    if not isinstance(opener, str) and not callable(opener):
-        raise InputError(f"opener for {name!r} must be callable or 'module:function'")
-    _REGISTRY[name] = _Entry(opener, usage or name)
+    _REGISTRY.register(name, opener, replace=replace, usage=usage or name)
 
 
 def backend_names() -> list[str]:
     """The registered back-end names, sorted."""
-    return sorted(_REGISTRY)
-
-
-def _resolve(entry: _Entry) -> Opener:
-    if not isinstance(entry.opener, str):
-        return entry.opener
-    module, _, func = entry.opener.partition(":")
-    return getattr(importlib.import_module(module), func)
+    return sorted(_REGISTRY.names())
 
 
 def open_backend(spec: str, design: EndEffectorDesign) -> PressureBackend:
     """Open a back-end from its spec ``NAME`` or ``NAME:ARG`` (``sim``, ``simavr``,
     ``serial:PORT``, or any name given to :func:`register_backend`)."""
     name, _, arg = spec.partition(":")
-    entry = _REGISTRY.get(name)
-    if entry is None:
+    if name not in _REGISTRY:
         raise InputError(f"unknown back-end {spec!r}; choose one of "
-                         f"{', '.join(_REGISTRY[n].usage for n in backend_names())}")
-    return _resolve(entry)(design, arg)
+                         f"{', '.join(_REGISTRY.details(n)['usage'] for n in backend_names())}")
+    return _REGISTRY.factory(name)(design, arg)

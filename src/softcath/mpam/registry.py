@@ -9,11 +9,10 @@ of one, imported on first use. docs/mpam-model.md, "Adding a model", tells how.
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass
 
 from ..errors import InputError, check_choice
+from ..registry import Registry
 from ._base import MuscleModel
 
 __all__ = ["register_model", "get_model", "model_names", "MODELS", "DEFAULT_MODEL"]
@@ -22,12 +21,7 @@ __all__ = ["register_model", "get_model", "model_names", "MODELS", "DEFAULT_MODE
 DEFAULT_MODEL = "improved"
 
 
-@dataclass(frozen=True)
-class _Entry:
-    factory: Callable[[], MuscleModel] | str
-
-
-_REGISTRY: dict[str, _Entry] = {}
+_REGISTRY = Registry("MPAM model", "package.module:Factory")
 _INSTANCES: dict[str, MuscleModel] = {}
 
 
@@ -40,23 +34,13 @@ def register_model(name: str, factory: Callable[[], MuscleModel] | str, *,
     ``"package.module:Factory"`` is imported only when the model is first used.
     Registering a taken name is refused unless ``replace``.
     """
-    plain = isinstance(name, str) and name.replace("_", "").replace("-", "").isalnum()
-    if not plain:
-        raise InputError(f"MPAM model name {name!r} must be letters, digits, '-' or '_'")
-    if name in _REGISTRY and not replace:
-        raise InputError(f"an MPAM model named {name!r} is already registered "
-                         "(pass replace=True to replace it)")
-    if isinstance(factory, str) and ":" not in factory:
-        raise InputError(f"model factory {factory!r} must be 'package.module:Factory'")
-    if not isinstance(factory, str) and not callable(factory):
-        raise InputError(f"model factory for {name!r} must be callable or 'module:Factory'")
-    _REGISTRY[name] = _Entry(factory)
+    _REGISTRY.register(name, factory, replace=replace)
     _INSTANCES.pop(name, None)
 
 
 def model_names() -> tuple[str, ...]:
     """The registered names, the default first, then in the order they were registered."""
-    names = list(_REGISTRY)
+    names = _REGISTRY.names()
     if DEFAULT_MODEL in names:
         names.remove(DEFAULT_MODEL)
         names.insert(0, DEFAULT_MODEL)
@@ -93,11 +77,7 @@ MODELS: Sequence[str] = _Names()
 
 
 def _make(name: str) -> MuscleModel:
-    factory = _REGISTRY[name].factory
-    if isinstance(factory, str):
-        module, _, attr = factory.partition(":")
-        factory = getattr(importlib.import_module(module), attr)
-    model = factory()
+    model = _REGISTRY.factory(name)()
     if not isinstance(model, MuscleModel):
         missing = [m for m in ("name", "contraction", "force", "state", "critical_pressure",
                                "scalar_contraction", "fast_table") if not hasattr(model, m)]
