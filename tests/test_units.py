@@ -26,6 +26,8 @@ EDGES = [
     ROOT / "src/softcath/app/state.py",
     ROOT / "src/softcath/store/recorder.py",
     ROOT / "src/softcath/store/reader.py",
+    *(ROOT / "src/softcath/cli" / f"{name}_cmd.py"
+      for name in ("mpam", "kinematics", "vision", "firmware", "design")),
 ]
 
 #: A bare power-of-ten factor next to a multiplication or division: ``x * 1e3``, ``1e-3 * x``.

@@ -9,6 +9,7 @@ hardware-in-the-loop step on it (``softcath.hardware.flash``).
 
 from __future__ import annotations
 
+from ..units import KPA
 from ._common import Output, add_command, format_table, load_design_arg
 
 __all__ = ["register", "add_hil_flash"]
@@ -63,9 +64,9 @@ def _hil_flash(args) -> Output:
     from ..hardware.flash import run_hil_flash
 
     design = load_design_arg(args)
-    check_range("--to-kpa", args.to_kpa, "kPa", 0.0, design.max_pressure / 1e3)
+    check_range("--to-kpa", args.to_kpa, "kPa", 0.0, design.max_pressure / KPA)
     data, _ = run_hil_flash(design, baud=args.baud, muscle=args.muscle,
-                            to_pa=args.to_kpa * 1e3)
+                            to_pa=args.to_kpa * KPA)
     step = data["step"]
     rows = [("flashed", f"{data['flashed_bytes']} bytes through the stk500v2 bootloader "
                         f"({data['flash_s']:.1f} s)"),

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES
 from ..errors import InputError
+from ..units import KPA
 from ._common import (
     Output,
     add_command,
@@ -36,12 +37,12 @@ def _fk(args: argparse.Namespace) -> Output:
 
     design = load_design_arg(args)
     named = parse_named_values(args.pressure_kpa, "--pressure-kpa", "kPa",
-                               limits=(0.0, design.max_pressure / 1e3))
+                               limits=(0.0, design.max_pressure / KPA))
     p_kpa = [named.get(name, 0.0) for name in MUSCLE_NAMES]
     segments = args.segments
     if segments is not None and segments < 1:
         raise InputError(f"--segments must be a whole number >= 1, got {segments}")
-    pose = solve_pose(design, [v * 1e3 for v in p_kpa], method=args.method, segments=segments,
+    pose = solve_pose(design, [v * KPA for v in p_kpa], method=args.method, segments=segments,
                       combine=args.combine)
     angle = float(pose.bending_plane_angle_to_j)
     # The sum of the segment lengths: l0 for one muscle and for combine="moment";
@@ -53,7 +54,7 @@ def _fk(args: argparse.Namespace) -> Output:
         if e is None:
             continue
         muscles[name] = {
-            "pressure_kpa": e.pressure / 1e3,
+            "pressure_kpa": e.pressure / KPA,
             "iterations": [{"force_n": s.force, "contraction_mm": s.contraction * _MM,
                             "deflection_mm": s.deflection * _MM, "force_star_n": s.force_star}
                            for s in e.iterations],
@@ -131,7 +132,7 @@ def _workspace(args: argparse.Namespace) -> Output:
         "max_deflection_mm": ws.max_deflection * _MM,
         "max_radial_mm": ws.max_radial * _MM,
         "pair_corners_mm": dict(zip(pairs, _mm(ws.pair_corners), strict=True)),
-        "max_pressure_kpa": design.max_pressure / 1e3,
+        "max_pressure_kpa": design.max_pressure / KPA,
         "samples_per_axis": args.samples,
         "pressure_pairs": int(ws.pressures.shape[0]),
         "method": args.method,

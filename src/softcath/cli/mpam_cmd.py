@@ -12,6 +12,7 @@ import numpy as np
 
 from ..errors import InputError, check_range
 from ..paper import paper
+from ..units import KPA, MM
 from ._common import Output, add_command, format_table, load_design_arg, plot_file
 
 __all__ = ["register"]
@@ -68,18 +69,18 @@ def _setup(args):
     if args.length_mm is not None:
         length = float(check_range("--length-mm", args.length_mm, "mm", 0.0, None,
                                    low_open=True))
-        low = 2.0 * muscle.frustum_length * 1e3
+        low = 2.0 * muscle.frustum_length / MM
         if length <= low:
             raise InputError(f"--length-mm = {length:.6g} mm is out of range; allowed "
                              f"({low:.6g}, inf) mm (more than twice the {low / 2:.6g} mm "
                              "end frustum)")
-        muscle = muscle.replace(length=length * 1e-3)
+        muscle = muscle.replace(length=length * MM)
     return design, muscle, get_model(args.model)
 
 
 def _pressure(design, flag: str, value: float) -> float:
     """A pressure flag (kPa) checked against the design's limit (as fk and the device); Pa."""
-    return float(check_range(flag, value, "kPa", 0.0, design.max_pressure / 1e3)) * 1e3
+    return float(check_range(flag, value, "kPa", 0.0, design.max_pressure / KPA)) * KPA
 
 
 def _force(flag: str, value: float) -> float:
@@ -99,16 +100,16 @@ def _contraction(args) -> Output:
     st = model.state(muscle, p, f)
     data = {
         "model": model.name,
-        "length_mm": muscle.length * 1e3,
-        "pressure_kpa": p / 1e3,
+        "length_mm": muscle.length / MM,
+        "pressure_kpa": p / KPA,
         "force_n": f,
-        "contraction_mm": float(st.contraction) * 1e3,
-        "final_length_mm": float(st.length) * 1e3,
+        "contraction_mm": float(st.contraction) / MM,
+        "final_length_mm": float(st.length) / MM,
         "contraction_percent": float(st.contraction) / muscle.length * 100.0,
         "braid_angle_deg": math.degrees(float(st.braid_angle)),
         "phase": str(st.phase),
-        "critical_pressure_kpa": float(st.critical_pressure) / 1e3,
-        "contact_pressure_kpa": float(st.contact_pressure) / 1e3,
+        "critical_pressure_kpa": float(st.critical_pressure) / KPA,
+        "contact_pressure_kpa": float(st.contact_pressure) / KPA,
         "converged": st.converged,
         "iterations": st.iterations,
     }
@@ -157,10 +158,10 @@ def _curve(args) -> Output:
     design, muscle, model = _setup(args)
     lo = _pressure(design, "--from-kpa", args.from_kpa)
     hi = _pressure(design, "--to-kpa",
-                   design.max_pressure / 1e3 if args.to_kpa is None else args.to_kpa)
+                   design.max_pressure / KPA if args.to_kpa is None else args.to_kpa)
     if hi <= lo:
-        raise InputError(f"--to-kpa = {hi / 1e3:.6g} kPa must be above --from-kpa = "
-                         f"{lo / 1e3:.6g} kPa")
+        raise InputError(f"--to-kpa = {hi / KPA:.6g} kPa must be above --from-kpa = "
+                         f"{lo / KPA:.6g} kPa")
     n = _count("--points", args.points, 2, 100000)
     f = _force("--force-n", args.force_n)
     p = np.linspace(lo, hi, n)
@@ -168,32 +169,32 @@ def _curve(args) -> Output:
     crit = float(model.critical_pressure(muscle, f))
     data = {
         "model": model.name,
-        "length_mm": muscle.length * 1e3,
+        "length_mm": muscle.length / MM,
         "force_n": f,
-        "critical_pressure_kpa": crit / 1e3,
-        "pressure_kpa": p / 1e3,
-        "contraction_mm": c * 1e3,
-        "max_contraction_mm": float(np.max(c)) * 1e3,
+        "critical_pressure_kpa": crit / KPA,
+        "pressure_kpa": p / KPA,
+        "contraction_mm": c / MM,
+        "max_contraction_mm": float(np.max(c)) / MM,
         "max_contraction_percent": float(np.max(c)) / muscle.length * 100.0,
     }
     step = max(1, (n - 1) // 12)
-    lines = [f"{model.name} model, {muscle.length * 1e3:g} mm muscle, load {f:g} N, "
-             f"critical pressure {crit / 1e3:.4g} kPa",
+    lines = [f"{model.name} model, {muscle.length / MM:g} mm muscle, load {f:g} N, "
+             f"critical pressure {crit / KPA:.4g} kPa",
              f"{'pressure_kpa':>14}  {'contraction_mm':>14}"]
     for i in list(range(0, n, step)) + ([n - 1] if (n - 1) % step else []):
-        lines.append(f"{p[i] / 1e3:14.1f}  {c[i] * 1e3:14.4f}")
+        lines.append(f"{p[i] / KPA:14.1f}  {c[i] / MM:14.4f}")
     text = "\n".join(lines)
     if args.plot:
         from ..mpam.plot import plot_curves
 
-        curves = {name: np.asarray(get_model(name).contraction(muscle, p, f)) * 1e3
+        curves = {name: np.asarray(get_model(name).contraction(muscle, p, f)) / MM
                   for name in MODELS}
         loaded = None
         if f == 0.0:
-            loaded = np.asarray(get_model("improved").contraction(muscle, p, 1.69)) * 1e3
-        out = plot_curves(muscle, args.plot, p / 1e3, curves, force_n=f,
+            loaded = np.asarray(get_model("improved").contraction(muscle, p, 1.69)) / MM
+        out = plot_curves(muscle, args.plot, p / KPA, curves, force_n=f,
                           critical_kpa=float(get_model("improved").critical_pressure(muscle, f))
-                          / 1e3, loaded_mm=loaded)
+                          / KPA, loaded_mm=loaded)
         data["plot"] = str(out)
         data["models"] = {name: v for name, v in curves.items()}
         text += f"\n\nplot written to {out}"
@@ -211,22 +212,22 @@ def _stiffness(args) -> Output:
     curve = stiffness_curve(model, muscle, p, fmax, n)
     data = {
         "model": model.name,
-        "length_mm": muscle.length * 1e3,
-        "pressure_kpa": p / 1e3,
-        "stiffness_n_per_mm": curve.tangent / 1e3,
-        "secant_stiffness_n_per_mm": curve.secant / 1e3,
+        "length_mm": muscle.length / MM,
+        "pressure_kpa": p / KPA,
+        "stiffness_n_per_mm": curve.tangent * MM,
+        "secant_stiffness_n_per_mm": curve.secant * MM,
         "max_force_n": fmax,
         "force_n": curve.force,
-        "displacement_mm": curve.displacement * 1e3,
+        "displacement_mm": curve.displacement / MM,
         "paper_model_stiffness_n_per_mm": paper("mpam.stiffness_model").value,
         "paper_measured_stiffness_n_per_mm": paper("mpam.stiffness_measured").value,
     }
     text = format_table([
         ("model", model.name),
-        ("length", f"{muscle.length * 1e3:g} mm"),
-        ("pressure", f"{p / 1e3:g} kPa"),
-        ("stiffness at zero load", f"{curve.tangent / 1e3:.4g} N/mm"),
-        (f"secant stiffness to {fmax:g} N", f"{curve.secant / 1e3:.4g} N/mm"),
+        ("length", f"{muscle.length / MM:g} mm"),
+        ("pressure", f"{p / KPA:g} kPa"),
+        ("stiffness at zero load", f"{curve.tangent * MM:.4g} N/mm"),
+        (f"secant stiffness to {fmax:g} N", f"{curve.secant * MM:.4g} N/mm"),
         ("paper, model (Fig. 8)", f"{paper('mpam.stiffness_model').value} N/mm"),
         ("paper, measured (Fig. 8)", f"{paper('mpam.stiffness_measured').value} N/mm"),
     ])
@@ -237,10 +238,10 @@ def _stiffness(args) -> Output:
         for name in MODELS:
             try:
                 curves[name] = stiffness_curve(get_model(name), muscle, p, fmax,
-                                               n).displacement * 1e3
+                                               n).displacement / MM
             except (InputError, ArithmeticError):  # pragma: no cover - a model out of range
                 continue
-        out = plot_stiffness(muscle, args.plot, p / 1e3, curve.force, curves)
+        out = plot_stiffness(muscle, args.plot, p / KPA, curve.force, curves)
         data["plot"] = str(out)
         text += f"\n\nplot written to {out}"
     return Output(data, text)

@@ -14,6 +14,7 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES
 from ..errors import InputError
+from ..units import KPA, MM
 from ._common import (
     Output,
     add_command,
@@ -60,9 +61,9 @@ def _parse_triple(text: str, flag: str, unit: str) -> np.ndarray:
 def _pressures(args, design) -> tuple[dict[str, float], np.ndarray]:
     # the design's working range: nothing above its maximum is modelled as if allowed
     named = parse_named_values(args.pressure_kpa, "--pressure-kpa", "kPa",
-                               limits=(0.0, design.max_pressure / 1e3))
+                               limits=(0.0, design.max_pressure / KPA))
     kpa = {n: named.get(n, 0.0) for n in MUSCLE_NAMES}
-    return kpa, np.array([kpa[n] for n in MUSCLE_NAMES]) * 1e3
+    return kpa, np.array([kpa[n] for n in MUSCLE_NAMES]) * KPA
 
 
 def _positive(value: float, flag: str, unit: str) -> float:
@@ -78,8 +79,8 @@ def _calibrate(args: argparse.Namespace) -> Output:
     from ..vision.camera import rig_to_dict, save_cameras
 
     pattern = _parse_board(args.board)
-    square = _positive(args.square_mm, "--square-mm", "mm") * 1e-3
-    offset = _parse_triple(args.base_offset_mm, "--base-offset-mm", "mm") * 1e-3
+    square = _positive(args.square_mm, "--square-mm", "mm") * MM
+    offset = _parse_triple(args.base_offset_mm, "--base-offset-mm", "mm") * MM
     res = calibrate_dirs(args.left, args.right, pattern, square, base_pair=args.base_pair,
                          base_offset=offset, fix_k3=not args.free_k3)
     data = rig_to_dict(res.rig)
@@ -109,7 +110,7 @@ def _calibrate(args: argparse.Namespace) -> Output:
 def _settings(args):
     from ..vision.reconstruct import ReconstructSettings
 
-    spacing = _positive(args.spacing_mm, "--spacing-mm", "mm") * 1e-3
+    spacing = _positive(args.spacing_mm, "--spacing-mm", "mm") * MM
     epi = _positive(args.max_epipolar_px, "--max-epipolar-px", "px")
     return ReconstructSettings(spacing=spacing, max_epipolar_px=epi)
 
@@ -268,7 +269,7 @@ def _render(args: argparse.Namespace) -> Output:
             raise InputError(f"--boards needs at least 3 pairs for a calibration, got "
                              f"{args.boards}")
         board = Board(_parse_board(args.board),
-                      _positive(args.square_mm, "--square-mm", "mm") * 1e-3)
+                      _positive(args.square_mm, "--square-mm", "mm") * MM)
         poses = [base_board_pose(board)] + board_calibration_poses(rig, board, args.boards - 1,
                                                                    seed=args.seed)
         for side, cam in (("left", rig.left), ("right", rig.right)):
