@@ -28,6 +28,24 @@ HOLD_S = 0.2                                                        # per stick 
 # first use, some 0.3-0.7 s; one pose now keeps that out of the timed run.
 solve_pose(design, [500e3, 0.0, 300e3])
 
+
+def pose_caught_up(loop, timeout_s=1.0):
+    """The latest record, once its pose belongs to its own measured pressures.
+
+    The loop solves the pose in its spare time, so ``tip_m`` can be a few ticks
+    older than ``measured_pa``: ``pose_pressures_pa`` says which pressures it was
+    solved at. Right after a stick move that is still the previous position's;
+    wait (briefly) until the two agree to 2 kPa before printing them side by side.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        rec = loop.latest()
+        if np.max(np.abs(rec.pose_pressures_pa - rec.measured_pa)) < 2 * KPA \
+                or time.monotonic() > deadline:
+            return rec
+        time.sleep(0.005)
+
+
 with open_backend("sim", design) as backend:
     # pose="slack": the displayed pose is computed in the loop's spare time
     # (the default, "process", computes it in a child interpreter instead).
@@ -39,7 +57,7 @@ with open_backend("sim", design) as backend:
         for x, y in path:
             loop.set_stick(x, y)                   # the loop picks it up on its next tick
             time.sleep(HOLD_S)
-            rec = loop.latest()                    # the most recent StepRecord (SI units)
+            rec = pose_caught_up(loop)             # the latest StepRecord (SI units)
             print(f"{rec.time_s:>5.2f} {str(rec.stick):>11} {rec.sector_name:>4} "
                   + "".join(f"{p / KPA:>7.1f}" for p in rec.setpoints_pa) + " "
                   + "".join(f"{p / KPA:>7.1f}" for p in rec.measured_pa) + " "

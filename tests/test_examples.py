@@ -132,5 +132,19 @@ def test_05_control_loop(tmp_path, cache_dir):
     # error is at most exp(-10) * 827 kPa = 0.04 kPa.
     assert meas == pytest.approx(sets, abs=0.5)
     assert "after E-stop, set-points kPa: [0. 0. 0.]" in out
+    # Each printed tip is the forward kinematics at the measured pressures printed
+    # beside it (not a pose left over from the previous stick position): 2 kPa of
+    # lag allowed, about 0.1 mm of tip (Fig. 20's steepest slope, ~0.05 mm/kPa).
+    from softcath import PAPER_PROTOTYPE
+    from softcath.kinematics import solve_pose
+
+    rows = [line.split() for line in out.splitlines()
+            if re.match(r"\s*\d+\.\d+ +\(", line)]
+    assert len(rows) == 5
+    for row in rows:
+        measured_kpa = [float(v) for v in row[-5:-2]]
+        tip_mm = [float(v) for v in row[-2:]]
+        want = solve_pose(PAPER_PROTOTYPE, [p * 1e3 for p in measured_kpa]).tip[:2] * 1e3
+        assert tip_mm == pytest.approx(want, abs=0.15), row
     steps = int(re.search(r"loop: (\d+) ticks run", out).group(1))
     assert steps > 0

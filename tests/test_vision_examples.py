@@ -19,7 +19,7 @@ from softcath.vision import (  # noqa: E402
     reconstruct_files,
 )
 from softcath.vision.calibrate import calibrate_dirs  # noqa: E402
-from softcath.vision.examples import EXAMPLE_CASES  # noqa: E402
+from softcath.vision.examples import EXAMPLE_CASES, PERTURBED_CASES  # noqa: E402
 
 DATA = example_data_dir()
 
@@ -49,3 +49,26 @@ def test_example_boards_calibrate_to_the_example_cameras():
 def test_example_data_is_small():
     total = sum(f.stat().st_size for f in DATA.rglob("*") if f.is_file())
     assert total < 3_000_000  # a few MB at most (the vision issue)
+
+
+@pytest.mark.parametrize("name", sorted(PERTURBED_CASES))
+def test_perturbed_pair_shows_the_models_error(name):
+    from softcath import PAPER_PROTOTYPE
+    from softcath.vision.compare import compare_pose
+
+    rig = load_cameras(DATA / "cameras.json")
+    folder = DATA / name
+    truth = json.loads((folder / "truth.json").read_text())
+    kpa, scale = PERTURBED_CASES[name]
+    assert list(truth["pressures_kpa"].values()) == list(kpa)
+    assert truth["device"]["scaled_fields"] == scale
+    rec = reconstruct_files(rig, folder / "left.png", folder / "right.png")
+    backbone = np.array(truth["backbone_mm"]) * 1e-3
+    assert np.linalg.norm(rec.tip - backbone[-1]) < 0.3e-3  # the pipeline still measures well
+    comp = compare_pose(PAPER_PROTOTYPE, np.array(kpa) * 1e3, rec)
+    # The nominal model is off by what the device differs: the tip error is the distance
+    # between the two forward-kinematics tips (the truth and the nominal), to the
+    # pipeline's 0.3 mm, and it is millimetres, not the hundredths of the cases above.
+    assert comp.tip_error == pytest.approx(np.linalg.norm(backbone[-1] - comp.model_tip),
+                                           abs=0.3e-3)
+    assert comp.tip_error > 3e-3
