@@ -45,6 +45,9 @@ __all__ = [
     "design_to_dict",
     "design_from_dict",
     "flexural_rigidity_from_tip_load",
+    "coil_spring_rigidities",
+    "SpringRigidities",
+    "SPRING_DEFAULTS",
 ]
 
 #: The braid angle at which a McKibben muscle stops contracting, arctan(sqrt(2)) = 54.7356 deg.
@@ -205,8 +208,26 @@ class EndEffectorDesign:
                                  low=0.0, low_open=True)
     min_working_pressure: float = _q("kPa", KPA, "smallest useful pressure of a used muscle",
                                      low=0.0)
+    # The Cosserat-rod backbone (softcath.kinematics.rod) needs the springs'
+    # axial and torsional rigidity; the paper states their geometry only (section
+    # 2: springs of 8 mm and 3 mm diameter, 0.5 mm wire). Defaults: the two
+    # springs in parallel, from coil-spring theory (:func:`coil_spring_rigidities`,
+    # SPRING_DEFAULTS); files without the keys get them.
+    axial_rigidity: float = _q("N", 1.0, "axial rigidity EA of the backbone (springs in "
+                               "parallel)", low=0.0, low_open=True, default=math.nan)
+    torsional_rigidity: float = _q("N mm^2", 1e-6, "torsional rigidity GJ of the backbone",
+                                   low=0.0, low_open=True, default=math.nan)
+    # Section 4.1: "due to the holder the end-effector tip extends up to 55 mm",
+    # 10 mm past the 45 mm the muscles guide; the catheter tip the paper measured
+    # at (Fig. 13-20) is the end of this rigid link.
+    tip_link_length: float = _q("mm", 1e-3, "rigid tip holder / catheter past the guided "
+                                "backbone", low=0.0, default=10e-3)
 
     def __post_init__(self) -> None:
+        if isinstance(self.axial_rigidity, float) and math.isnan(self.axial_rigidity):
+            object.__setattr__(self, "axial_rigidity", DEFAULT_SPRINGS.axial_rigidity)
+        if isinstance(self.torsional_rigidity, float) and math.isnan(self.torsional_rigidity):
+            object.__setattr__(self, "torsional_rigidity", DEFAULT_SPRINGS.torsional_rigidity)
         if not isinstance(self.muscle, MuscleGeometry):
             raise InputError(f"muscle must be a MuscleGeometry, got {type(self.muscle).__name__}")
         angles = tuple(float(a) for a in self.muscle_angles)
@@ -241,6 +262,52 @@ class EndEffectorDesign:
             raise InputError(
                 f"unknown muscle {name!r}; choose one of {', '.join(MUSCLE_NAMES)}"
             ) from None
+
+
+@dataclass(frozen=True)
+class SpringRigidities:
+    """Rigidities of a backbone made of open-coiled helical springs (SI: N, N m^2)."""
+
+    axial_rigidity: float        #: EA = k_axial L (N)
+    flexural_rigidity: float     #: EI (N m^2)
+    torsional_rigidity: float    #: GJ (N m^2)
+
+
+def coil_spring_rigidities(springs, youngs_modulus: float = 193e9,
+                           shear_modulus: float = 69e9) -> SpringRigidities:
+    """Rigidities of open-coiled helical springs in parallel, per unit length of backbone.
+
+    ``springs``: ``(wire_diameter_m, mean_coil_diameter_m, pitch_m)`` per spring.
+    Coil-spring theory for small pitch angles (Wahl, *Mechanical Springs*, 1963,
+    ch. 2 and 9; Timoshenko & Gere, *Theory of Elastic Stability*, 1961, s. 2.19):
+    a spring of ``n = L / p`` active turns has axial stiffness
+    ``k = G d^4 / (8 D^3 n)``, so ``EA = k L = G d^4 p / (8 D^3)``; bending
+    ``EI = 2 E I_w p / (pi D (2 + nu))``; twist about its axis (the wire bends)
+    ``GJ = E I_w p / (pi D)``, with ``I_w = pi d^4 / 64`` and
+    ``nu = E / 2G - 1``. Defaults: stainless spring wire (AISI 302, E = 193 GPa,
+    G = 69 GPa, ASM Handbook vol. 1).
+    """
+    nu = youngs_modulus / (2.0 * shear_modulus) - 1.0
+    ea = ei = gj = 0.0
+    for d, dm, pitch in springs:
+        iw = math.pi * d**4 / 64.0
+        ea += shear_modulus * d**4 * pitch / (8.0 * dm**3)
+        ei += 2.0 * youngs_modulus * iw * pitch / (math.pi * dm * (2.0 + nu))
+        gj += youngs_modulus * iw * pitch / (math.pi * dm)
+    return SpringRigidities(ea, ei, gj)
+
+
+#: The paper's two springs (section 2): 8 mm and 3 mm outer diameter, 0.5 mm
+#: wire (mean diameters 7.5 and 2.5 mm). The outer spring's pitch is one
+#: segment, 3 mm (section 4.1: "the length of one segment is equal to the pitch
+#: of the outer spring"); the inner spring's pitch is not stated: 1 mm is taken
+#: (twice the wire, an open coil that compresses, as the paper says two
+#: pressurised muscles compress it). EA = 38.3 N, GJ = 151 N mm^2; the springs'
+#: own EI, 126 N mm^2, is below the measured 278 N mm^2 of the whole assembly
+#: (the muscles' tubes and braid add to it), which is why the design keeps the
+#: measured EI.
+SPRING_DEFAULTS = ((0.5e-3, 7.5e-3, 3.0e-3), (0.5e-3, 2.5e-3, 1.0e-3))
+DEFAULT_SPRINGS = coil_spring_rigidities(SPRING_DEFAULTS)
 
 
 def flexural_rigidity_from_tip_load(force: float, deflection: float, length: float) -> float:

@@ -1,0 +1,201 @@
+"""The rod model's fast path: its uniform-strain solution tabulated over the pressure cube.
+
+Without an external wrench the rod's pose is fixed by three numbers, the
+body-frame curvature ``(u1, u2)`` and the axial strain ``eps`` (the twist is
+zero: three tendons parallel to the backbone make no torque about it,
+:mod:`.rod`), and those are smooth functions of the three pressures. A
+:class:`RodTable` solves :func:`~.rod.solve_uniform` once per design and law on
+a regular ``G x G x G`` grid of ``[0, p_max]^3`` (one batched Newton solve),
+then interpolates the curvature, strain and tensions trilinearly; the tip,
+its tangent and the catheter tip follow from them in closed form (the arc).
+When it is built it measures its own largest tip error against the direct
+solve at points between the grid nodes (:attr:`RodTable.max_error_m`), so
+that the accuracy it claims is a measured one.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from ..design import EndEffectorDesign
+from .inputs import check_pressures
+from .rod import RodState, arc_pose, solve_uniform, uniform_result
+from .result import PoseResult
+
+__all__ = ["RodTable", "rod_table", "FAST_GRID_POINTS"]
+
+#: Grid points per pressure axis (17^3 = 4,913 uniform solves when built).
+FAST_GRID_POINTS = 17
+#: A table whose measured tip error exceeds this is rebuilt on a twice finer grid
+#: (up to 65 points an axis): the fast path's accuracy target (m).
+FAST_TARGET_ERROR_M = 0.025e-3
+
+
+class RodTable:
+    """Trilinear interpolant of the rod's uniform solution over the pressure cube."""
+
+    def __init__(self, design: EndEffectorDesign, mpam_model: str | None = None,
+                 points: int = FAST_GRID_POINTS, check_points: int = 400,
+                 seed: int = 0, target_error_m: float | None = FAST_TARGET_ERROR_M) -> None:
+        for _ in range(3):
+            self._build(design, mpam_model, points, check_points, seed)
+            if target_error_m is None or not self.max_error_m > target_error_m \
+                    or points >= 65:
+                break
+            points = 2 * points - 1      # halve the spacing, keep the nodes
+
+    def _build(self, design, mpam_model, points, check_points, seed) -> None:
+        self.design = design
+        self.mpam_model = mpam_model
+        self.points = int(points)
+        self.pmax = design.max_pressure
+        grid = np.linspace(0.0, self.pmax, self.points)
+        pr = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)
+        st = solve_uniform(design, pr, mpam_model=mpam_model)
+        self.converged = bool(np.all(st.converged))
+        self.max_twist = float(np.max(np.abs(st.curvature[:, 2])))
+        g = self.points
+        # Values at the nodes: u1, u2, eps, tau_R, tau_G, tau_B.
+        self.values = np.concatenate([st.curvature[:, :2], st.strain[:, None], st.tensions],
+                                     axis=1).reshape(g, g, g, 6)
+        self._flat = self.values.reshape(-1, 6)
+        self._flat3 = np.ascontiguousarray(self._flat[:, :3])
+        self._py = self.values.tolist()
+        self._h = self.pmax / (g - 1)
+        self.l0 = design.backbone_length
+        self.link = design.tip_link_length
+        self.max_error_m = math.nan
+        if check_points:
+            rng = np.random.default_rng(seed)
+            p = rng.uniform(0.0, self.pmax, (int(check_points), 3))
+            # Half the points on the faces and edges of the cube, where muscles are off.
+            p[: check_points // 4, rng.integers(0, 3)] = 0.0
+            p[check_points // 4: check_points // 2, :2] = 0.0
+            ref = solve_uniform(design, p, mpam_model=mpam_model)
+            _, _, tip_ref, _, _ = arc_pose(design, ref.curvature, ref.strain, nodes=2)
+            self.max_error_m = float(np.max(np.linalg.norm(self.tips(p) - tip_ref, axis=-1)))
+            self.check_pressures = p
+
+    # ----------------------------------------------------------------- interpolation
+    def _weights(self, p: np.ndarray):
+        x = np.clip(p / self._h, 0.0, self.points - 1 - 1e-9)
+        i = np.minimum(x.astype(np.int64), self.points - 2)
+        return i, x - i
+
+    def interpolate(self, pressures_pa, columns: int = 6) -> np.ndarray:
+        """(N, 6) curvature u1, u2 (1/m), strain and tensions (N) at rows of pressures.
+
+        ``columns=3`` gives the first three only (all a tip needs).
+        """
+        p = np.atleast_2d(np.asarray(pressures_pa, dtype=float))
+        i, t = self._weights(p)
+        g = self.points
+        flat = self._flat if columns == 6 else self._flat3
+        base = (i[:, 0] * g + i[:, 1]) * g + i[:, 2]
+        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
+        sx, sy, sz = 1.0 - tx, 1.0 - ty, 1.0 - tz
+        out = None
+        for off, w in ((0, sx * sy), (g, sx * ty), (g * g, tx * sy), (g * g + g, tx * ty)):
+            # The two corners along z at once: rows base+off and base+off+1.
+            lo = flat[base + off]
+            hi = flat[base + off + 1]
+            term = (w * sz)[:, None] * lo + (w * tz)[:, None] * hi
+            out = term if out is None else out + term
+        return out
+
+    def tips(self, pressures_pa) -> np.ndarray:
+        """(N, 3) tips (end of the guided part) for rows of pressures (Pa), vectorised."""
+        v = self.interpolate(pressures_pa, columns=3)
+        return _arc_tip(v[:, 0], v[:, 1], v[:, 2], self.l0)
+
+    def tip(self, pressures_pa) -> tuple[float, float, float]:
+        """One tip (m) for one pressure triple, in plain floats (the real-time path)."""
+        u1, u2, eps = self._scalar(pressures_pa)[:3]
+        return _arc_tip_scalar(u1, u2, eps, self.l0)
+
+    def _scalar(self, pressures_pa) -> list[float]:
+        pr, pg, pb = pressures_pa
+        h, n = self._h, self.points - 2
+        fx, fy, fz = pr / h, pg / h, pb / h
+        i, j, k = min(int(fx), n), min(int(fy), n), min(int(fz), n)
+        tx, ty, tz = fx - i, fy - j, fz - k
+        v = self._py
+        out = []
+        a0, a1 = v[i], v[i + 1]
+        b00, b01, b10, b11 = a0[j], a0[j + 1], a1[j], a1[j + 1]
+        c000, c001, c010, c011 = b00[k], b00[k + 1], b01[k], b01[k + 1]
+        c100, c101, c110, c111 = b10[k], b10[k + 1], b11[k], b11[k + 1]
+        sx, sy, sz = 1.0 - tx, 1.0 - ty, 1.0 - tz
+        w000, w001, w010, w011 = sx * sy * sz, sx * sy * tz, sx * ty * sz, sx * ty * tz
+        w100, w101, w110, w111 = tx * sy * sz, tx * sy * tz, tx * ty * sz, tx * ty * tz
+        for q in range(6):
+            out.append(w000 * c000[q] + w001 * c001[q] + w010 * c010[q] + w011 * c011[q]
+                       + w100 * c100[q] + w101 * c101[q] + w110 * c110[q]
+                       + w111 * c111[q])
+        return out
+
+    def pose(self, pressures_pa, *, polylines: bool = True) -> PoseResult:
+        """The interpolated pose as a :class:`PoseResult` (one triple or rows)."""
+        p = check_pressures(self.design, pressures_pa)
+        single = p.ndim == 1
+        rows = np.atleast_2d(p)
+        v = self.interpolate(rows)
+        u = np.zeros((rows.shape[0], 3))
+        u[:, :2] = v[:, :2]
+        state = RodState(pressures=rows, curvature=u, strain=v[:, 2], tensions=v[:, 3:],
+                         fibre_lengths=_fibre_lengths(self.design, u, v[:, 2]),
+                         converged=np.ones(rows.shape[0], dtype=bool),
+                         residual=np.full(rows.shape[0], np.nan), iterations=0)
+        res = uniform_result(self.design, state, polylines=polylines, single=single)
+        res.method = "fast"
+        return res
+
+
+def _fibre_lengths(design: EndEffectorDesign, u: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Lengths (m) of the three muscles over the guided part for uniform strains."""
+    ang = np.asarray(design.muscle_angles)
+    r = design.muscle_offset * np.stack([np.cos(ang), np.sin(ang)], axis=-1)   # (3, 2)
+    # w = v + u x r with r in the cross-section: (u2 r_z - u3 r_y, ...) -> the axial part.
+    w3 = (1.0 + eps)[:, None] + u[:, 0:1] * r[None, :, 1] - u[:, 1:2] * r[None, :, 0]
+    wx = -u[:, 2:3] * r[None, :, 1]
+    wy = u[:, 2:3] * r[None, :, 0]
+    return design.backbone_length * np.sqrt(w3 * w3 + wx * wx + wy * wy)
+
+
+def _arc_tip(u1, u2, eps, l0):
+    """Tip of a twist-free arc of body curvature (u1, u2) and strain eps, vectorised.
+
+    The arc turns about ``u / |u|`` and bends toward ``u x e3 = (u2, -u1, 0)``:
+    lateral ``s (1 - cos th) / th`` and axial ``s sin(th) / th`` with
+    ``th = |u| l0`` and ``s = l0 (1 + eps)``.
+    """
+    k2 = u1 * u1 + u2 * u2
+    s = l0 * (1.0 + eps)
+    th = np.sqrt(k2) * l0
+    small = th < 1e-4
+    th_s = np.where(small, 1.0, th)
+    # (1 - cos th) / th^2 and sin(th) / th, with their series near 0.
+    c = np.where(small, 0.5 - th * th / 24.0, (1.0 - np.cos(th_s)) / (th_s * th_s))
+    sn = np.where(small, 1.0 - th * th / 6.0, np.sin(th_s) / th_s)
+    lat = s * l0 * c                                  # times (u2, -u1)
+    return np.stack([lat * u2, -lat * u1, s * sn], axis=-1)
+
+
+def _arc_tip_scalar(u1: float, u2: float, eps: float, l0: float):
+    k = math.hypot(u1, u2)
+    s = l0 * (1.0 + eps)
+    th = k * l0
+    if th < 1e-6:
+        return (0.5 * s * l0 * u2, -0.5 * s * l0 * u1, s)
+    lat = s * (1.0 - math.cos(th)) / th
+    return (lat * u2 / k, -lat * u1 / k, s * math.sin(th) / th)
+
+
+@lru_cache(maxsize=8)
+def rod_table(design: EndEffectorDesign, mpam_model: str | None = None,
+              points: int = FAST_GRID_POINTS) -> RodTable:
+    """The (cached) :class:`RodTable` of a design and law, built on first use."""
+    return RodTable(design, mpam_model, points)
