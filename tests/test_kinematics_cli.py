@@ -32,7 +32,10 @@ def test_fk_json_fields(capsys):
     assert len(data["backbone_mm"]) == 16 and len(data["backbone_mm"][0]) == 3
     assert data["converged"] is True
     assert set(data["bending_plane"]) == {"l", "m", "angle_to_j_deg"}
-    assert set(data["muscles"]) == {"R"}
+    # every muscle reports pressure, force, fibre and MPAM length; the pressurised
+    # one also its equilibrium iterations (Table 1)
+    assert set(data["muscles"]) == {"R", "G", "B"}
+    assert {k for k, m in data["muscles"].items() if "iterations" in m} == {"R"}
     r = data["muscles"]["R"]
     rows = r["iterations"]
     assert set(rows[0]) == {"force_n", "contraction_mm", "deflection_mm", "force_star_n"}
@@ -48,7 +51,7 @@ def test_fk_json_fields(capsys):
 def test_fk_two_muscles_and_segments(capsys):
     data = run_json(capsys, "fk", "--pressure-kpa", "R=413", "--pressure-kpa", "g=689.4",
                     "--segments", "10")
-    assert set(data["muscles"]) == {"R", "G"}
+    assert {k for k, m in data["muscles"].items() if "iterations" in m} == {"R", "G"}
     assert len(data["backbone_mm"]) == 11
     assert 0 <= data["bending_plane"]["angle_to_j_deg"] <= 90
 

@@ -224,10 +224,14 @@ class EndEffectorDesign:
                                 "backbone", low=0.0, default=10e-3)
 
     def __post_init__(self) -> None:
+        # Defaults to four significant digits (what the spring data supports, and a
+        # value a design file writes and reads back exactly).
         if isinstance(self.axial_rigidity, float) and math.isnan(self.axial_rigidity):
-            object.__setattr__(self, "axial_rigidity", DEFAULT_SPRINGS.axial_rigidity)
+            object.__setattr__(self, "axial_rigidity",
+                               float(f"{DEFAULT_SPRINGS.axial_rigidity:.4g}"))
         if isinstance(self.torsional_rigidity, float) and math.isnan(self.torsional_rigidity):
-            object.__setattr__(self, "torsional_rigidity", DEFAULT_SPRINGS.torsional_rigidity)
+            object.__setattr__(self, "torsional_rigidity",
+                               float(f"{DEFAULT_SPRINGS.torsional_rigidity:.4g}"))
         if not isinstance(self.muscle, MuscleGeometry):
             raise InputError(f"muscle must be a MuscleGeometry, got {type(self.muscle).__name__}")
         angles = tuple(float(a) for a in self.muscle_angles)
@@ -302,7 +306,7 @@ def coil_spring_rigidities(springs, youngs_modulus: float = 193e9,
 #: segment, 3 mm (section 4.1: "the length of one segment is equal to the pitch
 #: of the outer spring"); the inner spring's pitch is not stated: 1 mm is taken
 #: (twice the wire, an open coil that compresses, as the paper says two
-#: pressurised muscles compress it). EA = 38.3 N, GJ = 151 N mm^2; the springs'
+#: pressurised muscles compress it). EA = 38.33 N, GJ = 150.8 N mm^2; the springs'
 #: own EI, 126 N mm^2, is below the measured 278 N mm^2 of the whole assembly
 #: (the muscles' tubes and braid add to it), which is why the design keeps the
 #: measured EI.

@@ -15,8 +15,9 @@ import numpy as np
 
 from ..errors import BackendError, ConvergenceError, InputError, SoftcathError
 
-__all__ = ["ArgumentParser", "Output", "add_command", "load_design_arg", "to_jsonable",
-           "run_handler", "format_table", "parse_named_values", "plot_file", "PLOT_SUFFIXES"]
+__all__ = ["ArgumentParser", "Output", "add_command", "load_design_arg", "add_model_arg",
+           "to_jsonable", "run_handler", "format_table", "parse_named_values", "plot_file",
+           "PLOT_SUFFIXES"]
 
 #: Picture formats ``--plot`` writes (matplotlib picks the format from the suffix).
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
@@ -113,11 +114,28 @@ def add_command(sub, name: str, handler: Handler, help: str, *, design: bool = T
 
 
 def load_design_arg(args: argparse.Namespace):
-    """The design named by ``--design``, or the paper's prototype."""
-    from ..design import PAPER_PROTOTYPE, load_design
+    """The design named by ``--design``, or the default for ``--model``.
+
+    Without ``--design``: the paper's prototype, except for ``--model paper``,
+    which reproduces the paper's scheme with the values its eq. (10) needs
+    (the ``paper_scheme`` preset, labelled as such).
+    """
+    from ..design import PAPER_PROTOTYPE, PAPER_SCHEME, load_design
 
     path = getattr(args, "design", None)
-    return PAPER_PROTOTYPE if path is None else load_design(path)
+    if path is not None:
+        return load_design(path)
+    return PAPER_SCHEME if getattr(args, "model", None) == "paper" else PAPER_PROTOTYPE
+
+
+def add_model_arg(parser) -> None:
+    """``--model rod|paper``: the backbone model (softcath.kinematics.models)."""
+    from ..kinematics.models import BACKBONE_MODELS, DEFAULT_BACKBONE
+
+    parser.add_argument("--model", choices=BACKBONE_MODELS, default=DEFAULT_BACKBONE,
+                        help="backbone model: Cosserat rod with guided tendons (rod) or the "
+                             "paper's section 4 scheme (paper; without --design it uses the "
+                             f"paper-scheme preset). Default: {DEFAULT_BACKBONE}")
 
 
 def to_jsonable(value: Any) -> Any:

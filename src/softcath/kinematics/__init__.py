@@ -2,6 +2,12 @@
 
 The public interface (other parts build on these names):
 
+* :func:`forward_pose` — pressures (and a tip wrench) -> :class:`PoseResult` for a
+  named backbone model, ``"rod"`` (Cosserat rod with guided tendons,
+  :mod:`.rod`) or ``"paper"`` (the paper's scheme); :func:`get_backbone_model`
+  gives the model object behind the :class:`BackboneModel` interface
+  (:mod:`.models`);
+* :func:`blocked_tip_force` — the rod's blocked lateral tip force and tip stiffness;
 * :func:`solve_pose` — pressures (Pa) of R, G, B, shape (3,) or (N, 3) ->
   :class:`PoseResult` (tip, tangent, backbone, muscles, deflection,
   bending plane, per-muscle equilibrium iterations);
@@ -17,6 +23,7 @@ paper scheme's entry point) with :mod:`.result`, :mod:`.placement`,
 docs/kinematics.md explains the model and its choices.
 """
 
+from .contact import TipForce, blocked_tip_force, tip_stiffness
 from .equilibrium import (
     EquilibriumStep,
     MuscleEquilibrium,
@@ -24,6 +31,15 @@ from .equilibrium import (
     default_contraction,
     solve_equilibrium,
     solve_equilibrium_batch,
+)
+from .models import (
+    BACKBONE_MODELS,
+    DEFAULT_BACKBONE,
+    BackboneModel,
+    PaperModel,
+    RodModel,
+    forward_pose,
+    get_backbone_model,
 )
 from .pose import (
     COMBINE_METHODS,
@@ -35,6 +51,7 @@ from .pose import (
     solve_pose,
     straight_pose,
 )
+from .rod import solve_rod, solve_uniform
 from .segments import (
     SEGMENT_METHODS,
     PlanarProfile,
@@ -42,9 +59,28 @@ from .segments import (
     fourbar_angles,
     planar_profile,
 )
-from .workspace import SingleMuscleCurve, WorkspaceResult, single_muscle_curve, workspace
+from .workspace import (
+    SingleMuscleCurve,
+    WorkspaceResult,
+    model_workspace,
+    single_muscle_curve,
+    workspace,
+)
 
 __all__ = [
+    "forward_pose",
+    "get_backbone_model",
+    "BackboneModel",
+    "BACKBONE_MODELS",
+    "DEFAULT_BACKBONE",
+    "PaperModel",
+    "RodModel",
+    "solve_rod",
+    "solve_uniform",
+    "blocked_tip_force",
+    "tip_stiffness",
+    "TipForce",
+    "model_workspace",
     "solve_pose",
     "PoseResult",
     "POSE_METHODS",

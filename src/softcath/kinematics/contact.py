@@ -30,7 +30,7 @@ class TipForce:
     pressures: np.ndarray          #: (3,) Pa
     free: PoseResult               #: the pose without a tip force
     blocked: PoseResult            #: the pose with the blocking force
-    blocked_force: np.ndarray      #: (3,) N, the force on the catheter tip that holds it on the axis
+    blocked_force: np.ndarray      #: (3,) N on the catheter tip, holding it on the axis
     blocked_force_n: float         #: its magnitude (N)
     stiffness_n_per_m: float       #: lateral stiffness of the free tip (N/m)
     converged: bool

@@ -255,9 +255,8 @@ def solve_uniform(design: EndEffectorDesign, pressures_pa, *, mpam_model: str | 
     err = np.max(np.abs(res), axis=1)
     active = np.flatnonzero(err > tolerance)
     it = 0
-    for it in range(1, max_iterations + 1):
-        if active.size == 0:
-            break
+    while active.size and it < max_iterations:
+        it += 1
         ya, ra = y[active], res[active]
         jac = np.empty((active.size, 7, 7))
         step_sizes = 1e-7 * np.maximum(np.abs(ya), 1.0 / scale * 1e-2)

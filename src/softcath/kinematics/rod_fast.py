@@ -22,8 +22,8 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from .inputs import check_pressures
-from .rod import RodState, arc_pose, solve_uniform, uniform_result
 from .result import PoseResult
+from .rod import RodState, arc_pose, solve_uniform, uniform_result
 
 __all__ = ["RodTable", "rod_table", "FAST_GRID_POINTS"]
 

@@ -27,7 +27,8 @@ from .batch import assemble, solve_rows
 from .inputs import PaperSettings, check_pressures
 from .placement import unit_dirs
 
-__all__ = ["SingleMuscleCurve", "WorkspaceResult", "single_muscle_curve", "workspace"]
+__all__ = ["SingleMuscleCurve", "WorkspaceResult", "single_muscle_curve", "workspace",
+           "model_workspace", "hexagon_vertices"]
 
 
 @dataclass(frozen=True)
@@ -164,6 +165,18 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
     r_max = b2[-1, -1, 0]
     A = np.full(3, abs(r_max))
     directions = np.arctan2(np.sign(r_max) * dirs[:, 1], np.sign(r_max) * dirs[:, 0])
+    return WorkspaceResult(
+        A=A, directions=directions, hexagon=hexagon_vertices(A, directions),
+        max_deflection=float(defl.max()), max_radial=float(np.hypot(tips[:, 0],
+                                                                    tips[:, 1]).max()),
+        pair_corners=np.array(corners), pressures=pressures, tips=tips, deflection=defl,
+        converged=bool(np.all(conv)) and limited == 0, curve_pressures=grid,
+        curve_deflection=np.hypot(b2[:, -1, 0], b2[:, -1, 1] - design.backbone_length),
+        combine=combine, at_limit=limited)
+
+
+def hexagon_vertices(A: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Fig. 21's hexagon: ``A_i e_i`` and ``A_i e_i + A_j e_j``, counter-clockwise from R."""
     vec = A[:, None] * np.stack([np.cos(directions), np.sin(directions)], axis=-1)
     order = [0] + sorted((1, 2), key=lambda k: (directions[k] - directions[0]) % (2 * np.pi))
     hexagon = []
@@ -171,11 +184,48 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
         nxt = order[(n_ + 1) % 3]
         hexagon.append(vec[k])
         hexagon.append(vec[k] + vec[nxt])
+    return np.array(hexagon)
+
+
+def model_workspace(design: EndEffectorDesign, model, *, samples: int = 58,
+                    max_pressure_pa: float | None = None) -> WorkspaceResult:
+    """:func:`workspace` for any backbone model (:class:`~.models.BackboneModel`).
+
+    Pairs of muscles on a ``samples x samples`` grid of ``[0, p_max]`` through
+    the model's fast ``tips``; ``A_i`` and ``e_i`` from each muscle alone at
+    ``p_max``; the single-muscle curve (Fig. 20) of muscle R.
+    """
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 2:
+        raise InputError(f"samples must be a whole number >= 2, got {samples!r}")
+    pmax = design.max_pressure if max_pressure_pa is None else float(max_pressure_pa)
+    if not (np.isfinite(pmax) and 0 < pmax <= design.max_pressure):
+        raise InputError(f"max pressure = {pmax / 1e3:.6g} kPa is out of range; allowed "
+                         f"(0, {design.max_pressure / 1e3:.6g}] kPa")
+    grid = np.linspace(0.0, pmax, int(samples))
+    ii, jj = np.meshgrid(np.arange(grid.size), np.arange(grid.size), indexing="ij")
+    ii, jj = ii.ravel(), jj.ravel()
+    pressures = []
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        ptrip = np.zeros((ii.size, 3))
+        ptrip[:, a], ptrip[:, b] = grid[ii], grid[jj]
+        pressures.append(ptrip)
+    pressures = np.concatenate(pressures)
+    tips, conv = model.tips(design, pressures)
+    alone = np.diag(np.full(3, pmax))
+    corners_p = np.array([[pmax, pmax, 0.0], [0.0, pmax, pmax], [pmax, 0.0, pmax]])
+    curve_p = np.zeros((grid.size, 3))
+    curve_p[:, 0] = grid
+    extra, extra_conv = model.tips(design, np.concatenate([alone, corners_p, curve_p]))
+    single, corners, curve = extra[:3], extra[3:6], extra[6:]
+    A = np.hypot(single[:, 0], single[:, 1])
+    directions = np.arctan2(single[:, 1], single[:, 0])
+    top = np.array([0.0, 0.0, design.backbone_length])
+    defl = np.linalg.norm(tips - top, axis=-1)
     return WorkspaceResult(
-        A=A, directions=directions, hexagon=np.array(hexagon),
-        max_deflection=float(defl.max()), max_radial=float(np.hypot(tips[:, 0],
-                                                                    tips[:, 1]).max()),
-        pair_corners=np.array(corners), pressures=pressures, tips=tips, deflection=defl,
-        converged=bool(np.all(conv)) and limited == 0, curve_pressures=grid,
-        curve_deflection=np.hypot(b2[:, -1, 0], b2[:, -1, 1] - design.backbone_length),
-        combine=combine, at_limit=limited)
+        A=A, directions=directions, hexagon=hexagon_vertices(A, directions),
+        max_deflection=float(defl.max()),
+        max_radial=float(np.hypot(tips[:, 0], tips[:, 1]).max()),
+        pair_corners=corners[:, :2], pressures=pressures, tips=tips, deflection=defl,
+        converged=bool(np.all(conv) and np.all(extra_conv)), curve_pressures=grid,
+        curve_deflection=np.linalg.norm(curve - top, axis=-1), combine=model.name,
+        at_limit=0)

@@ -1,0 +1,253 @@
+"""The rod backbone model: Cosserat rod statics with three guided, length-dependent tendons.
+
+Reference values and where they come from:
+
+* the uniform-strain solution (no external load): curvature
+  ``|u| = a |sum tau_i e_i| / EI`` and axial strain ``eps = -sum tau_i / EA``,
+  the circular arc of the tendon-robot statics of Rucker & Webster (IEEE
+  Trans. Robotics 27(6), 2011) for tendons parallel to the backbone (with the
+  tendons in the bending plane's cross-section ``u x r`` is axial, so both are
+  exact); the discretised rod, which does not assume it, must find it;
+* a small tip force on the unpressurised rod: Euler-Bernoulli cantilever of
+  length L with a rigid link l, ``delta = F (L^3/3 + L^2 l + L l^2) / EI`` at
+  the link's end;
+* the muscles' law: the ideal braid ``F = P (3 L^2 - b^2) / (4 pi N^2)``
+  (Chou & Hannaford 1996, :mod:`softcath.mpam.ideal`), an energy-consistent
+  law, so that tension and fibre length can be checked against it exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from numpy.testing import assert_allclose
+
+from softcath import PAPER_PROTOTYPE, PAPER_SCHEME
+from softcath.cli import main
+from softcath.errors import InputError
+from softcath.kinematics import (
+    BackboneModel,
+    blocked_tip_force,
+    forward_pose,
+    get_backbone_model,
+    solve_rod,
+    solve_uniform,
+)
+from softcath.kinematics.rod import rod_law, uniform_result
+from softcath.kinematics.rod_fast import RodTable
+from softcath.mpam import get_model
+
+# The physically possible offset (the 8 mm body: an MPAM of 0.55 mm radius has
+# its centre at most 3.45 mm from the axis) and the ideal braid as the law.
+D = PAPER_PROTOTYPE.replace(muscle_offset=3.2e-3,
+                            muscle=PAPER_PROTOTYPE.muscle.replace(law="ideal"))
+# Muscles exactly 120 degrees apart (the prototype's are only "approximately").
+D120 = D.replace(muscle_angles=(0.0, 2 * math.pi / 3, 4 * math.pi / 3))
+KPA = 1e3
+L0 = D.backbone_length
+
+
+def arc_tip(design, tau):
+    """Tip of the closed-form arc for tensions ``tau`` (3,) (module docstring)."""
+    ang = np.asarray(design.muscle_angles)
+    e = np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    m = tau @ e                                   # the muscles pull toward e_i
+    kappa = design.muscle_offset * np.linalg.norm(m) / design.flexural_rigidity
+    s = L0 * (1.0 - tau.sum() / design.axial_rigidity)
+    if kappa == 0:
+        return np.array([0.0, 0.0, s])
+    th = kappa * L0
+    lat = s * (1 - math.cos(th)) / th
+    d = m / np.linalg.norm(m)
+    return np.array([lat * d[0], lat * d[1], s * math.sin(th) / th])
+
+
+@pytest.mark.parametrize("kpa", [(689.4, 0, 0), (413, 689.4, 0), (827, 300, 600)])
+def test_discretised_rod_finds_the_closed_form_arc(kpa):
+    p = np.array(kpa) * KPA
+    rod = solve_rod(D, p, elements=40)
+    assert rod.converged and rod.residual < 1e-8
+    assert_allclose(rod.tip, arc_tip(D, rod.forces), atol=1e-9)
+    uni = uniform_result(D, solve_uniform(D, [p]), single=True)
+    assert_allclose(uni.tip, rod.tip, atol=1e-9)
+    assert_allclose(uni.forces, rod.forces, rtol=1e-8, atol=1e-10)
+
+
+def test_tension_is_the_mpam_law_at_the_fibre_length():
+    law = get_model("ideal")
+    p = np.array([689.4, 250.0, 0.0]) * KPA
+    rod = solve_rod(D, p)
+    for k in range(3):
+        # the fibre over the guided part is the MPAM (both 45 mm at rest)
+        assert rod.mpam_lengths[k] == pytest.approx(rod.fibre_lengths[k], rel=1e-14)
+        if p[k] > 0:
+            f = float(law.force(D.muscle, p[k], rod.mpam_lengths[k]))
+            assert rod.forces[k] == pytest.approx(f, rel=1e-8)
+            # and the law, read the other way, gives that length at that force
+            c = float(law.contraction(D.muscle, p[k], rod.forces[k]))
+            assert D.muscle.length - c == pytest.approx(rod.mpam_lengths[k], abs=1e-10)
+        else:
+            assert rod.forces[k] == 0.0     # the ideal braid at 0 kPa pulls with nothing
+
+
+def test_small_tip_force_is_the_euler_bernoulli_cantilever():
+    f = 1e-4
+    rod = solve_rod(D, [0.0, 0.0, 0.0], tip_force_n=[f, 0.0, 0.0])
+    ln = D.tip_link_length
+    expected = f * (L0**3 / 3 + L0**2 * ln + L0 * ln**2) / D.flexural_rigidity
+    assert rod.catheter_tip[0] == pytest.approx(expected, rel=2e-3)
+    assert rod.tip[0] == pytest.approx(f * (L0**3 / 3 + L0**2 * ln / 2)
+                                       / D.flexural_rigidity, rel=2e-3)
+
+
+def test_discretisation_converges_at_second_order():
+    p, force = [689.4 * KPA, 0.0, 0.0], [0.0, 0.08, 0.0]
+    fine = solve_rod(D, p, tip_force_n=force, elements=320).catheter_tip
+    err = [np.linalg.norm(solve_rod(D, p, tip_force_n=force, elements=n).catheter_tip - fine)
+           for n in (10, 20, 40)]
+    ratios = [err[0] / err[1], err[1] / err[2]]
+    assert all(3.0 < r < 5.0 for r in ratios), (err, ratios)
+    # the default (40 elements) is within 1e-4 of the deflection (the 1 % test below)
+    defl = np.linalg.norm(fine - [0, 0, L0 + D.tip_link_length])
+    assert err[2] < 1e-4 * defl
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.floats(0.0, 827.0), min_size=3, max_size=3))
+def test_invariants_for_any_pressures(kpa):
+    p = np.array(kpa) * KPA
+    pose = uniform_result(D, solve_uniform(D, [p]), single=True)
+    assert pose.converged
+    law = rod_law(D)
+    taut = pose.forces > 0
+    expected = law.tension(p, pose.mpam_lengths)
+    assert_allclose(pose.forces, expected, rtol=1e-8, atol=1e-9)
+    assert np.all(pose.forces[~taut] == 0.0)
+    assert_allclose(pose.fibre_lengths, pose.mpam_lengths, rtol=1e-14)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(50.0, 800.0), st.floats(1.0, 27.0), st.integers(0, 2))
+def test_deflection_grows_with_pressure(kpa, step, k):
+    lo, hi = np.zeros(3), np.zeros(3)
+    lo[k], hi[k] = kpa * KPA, (kpa + step) * KPA
+    st_ = solve_uniform(D, [lo, hi])
+    a, b = uniform_result(D, st_).deflection
+    assert b > a
+
+
+def test_continuous_at_zero_pressure():
+    straight = uniform_result(D, solve_uniform(D, [[0.0, 0.0, 0.0]]), single=True)
+    assert_allclose(straight.tip, [0, 0, L0], atol=0)
+    tips = [uniform_result(D, solve_uniform(D, [[p, 0.0, 0.0]]), single=True).tip
+            for p in (1e-3, 1.0, 10.0)]
+    gaps = [np.linalg.norm(t - straight.tip) for t in tips]
+    # linear in the pressure near 0 (the ideal braid's force is P times geometry)
+    assert gaps[0] < 1e-9
+    assert gaps[2] / gaps[1] == pytest.approx(10.0, rel=0.05)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(0.0, 827.0))
+def test_equal_pressures_120_degrees_apart_do_not_bend(kpa):
+    pose = uniform_result(D120, solve_uniform(D120, [[kpa * KPA] * 3]), single=True)
+    assert np.hypot(*pose.tip[:2]) < 1e-12
+    # ... but shorten the backbone by the three tensions over EA
+    assert pose.tip[2] == pytest.approx(L0 * (1 - pose.forces.sum() / D.axial_rigidity),
+                                        rel=1e-12)
+
+
+def test_fast_table_is_within_its_measured_error_over_the_cube():
+    table = RodTable(D)
+    assert table.converged and table.max_twist < 1e-12
+    assert table.max_error_m <= 0.05e-3
+    rng = np.random.default_rng(11)
+    p = rng.uniform(0, D.max_pressure, (200, 3))
+    p[:50, 1] = 0.0
+    ref = uniform_result(D, solve_uniform(D, p))
+    err = np.linalg.norm(table.tips(p) - ref.tip, axis=-1)
+    assert err.max() <= 0.05e-3
+    one = table.tip(list(p[7]))
+    assert_allclose(one, table.tips(p[7:8])[0], atol=1e-15)
+    pose = table.pose(p[7])
+    assert_allclose(pose.tip, one, atol=1e-15)
+    assert pose.model == "rod" and pose.method == "fast"
+
+
+def test_blocked_tip_force_holds_the_tip_on_the_axis():
+    res = blocked_tip_force(D, [827 * KPA, 0.0, 0.0])
+    assert res.converged
+    assert np.hypot(*res.blocked.catheter_tip[:2]) < 1e-6
+    # the force acts against the bend, in the muscle's plane
+    phi = D.muscle_angles[0]
+    assert_allclose(res.blocked_force[:2] / res.blocked_force_n,
+                    [-math.cos(phi), -math.sin(phi)], atol=1e-9)
+    # section 5.3 measured 0.2 N; the ideal braid at a = 3.2 mm gives about that
+    assert 0.1 < res.blocked_force_n < 0.4
+    # the stiffness is the free tip's response to a small force
+    small = solve_rod(D, [827 * KPA, 0, 0], tip_force_n=1e-3 * res.blocked_force
+                      / res.blocked_force_n)
+    moved = np.linalg.norm(small.catheter_tip[:2] - res.free.catheter_tip[:2])
+    assert 1e-3 / moved == pytest.approx(res.stiffness_n_per_m, rel=0.02)
+
+
+def test_models_share_one_interface():
+    for name in ("rod", "paper"):
+        model = get_backbone_model(name)
+        assert isinstance(model, BackboneModel)
+        tips, conv = model.tips(D, [[689.4 * KPA, 0, 0], [0, 0, 0]])
+        assert tips.shape == (2, 3) and conv.all()
+        assert_allclose(tips[1], [0, 0, L0], atol=1e-12)
+    pose = forward_pose(D, [689.4 * KPA, 0, 0], model="rod", fast=False,
+                        tip_force_n=[0, 0, 0.01])
+    assert pose.model == "rod" and pose.catheter_tip.shape == (3,)
+    with pytest.raises(InputError, match="tip force"):
+        forward_pose(D, [0, 0, 0], model="paper", tip_force_n=[0.1, 0, 0])
+    with pytest.raises(InputError):
+        solve_rod(D, [0, 0, 0], tip_force_n=[math.nan, 0, 0])
+    with pytest.raises(InputError, match="kPa"):
+        solve_rod(D, [900 * KPA, 0, 0])
+
+
+def test_fk_cli_rod_and_paper(capsys, tmp_path):
+    from softcath.design import save_design
+
+    path = tmp_path / "d.toml"
+    save_design(D, path)
+    assert main(["fk", "--model", "rod", "--design", str(path), "--pressure-kpa", "R=689.4",
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["model"] == "rod" and d["converged"] and d["residual"] < 1e-8
+    assert set(d["muscles"]) == {"R", "G", "B"}
+    for m in d["muscles"].values():
+        assert set(m) >= {"force_n", "fibre_length_mm", "mpam_length_mm", "pressure_kpa"}
+        assert m["fibre_length_mm"] == pytest.approx(m["mpam_length_mm"], rel=1e-12)
+    assert len(d["catheter_tip_mm"]) == 3 and len(d["tip_mm"]) == 3
+    # --model paper without --design is the paper-scheme preset (a = 4.5 mm)
+    assert main(["fk", "--model", "paper", "--pressure-kpa", "R=689.4", "--json"]) == 0
+    p = json.loads(capsys.readouterr().out)
+    assert p["model"] == "paper" and p["catheter_tip_mm"] is None
+    assert PAPER_SCHEME.muscle_offset == pytest.approx(4.5e-3)
+    assert set(p["muscles"]["R"]) >= {"force_n", "fibre_length_mm", "mpam_length_mm",
+                                      "iterations"}
+    assert main(["fk", "--model", "paper", "--pressure-kpa", "R=500",
+                 "--tip-force-n", "0.1", "0", "0"]) == 2
+    assert "needs --model rod" in capsys.readouterr().err
+
+
+def test_tip_force_cli(capsys, tmp_path):
+    from softcath.design import save_design
+
+    path = tmp_path / "d.toml"
+    save_design(D, path)
+    assert main(["tip-force", "--design", str(path), "--pressure-kpa", "R=827",
+                 "--tip-force-n", "0", "0.05", "0", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["converged"] and 0.1 < d["blocked_tip_force_n"] < 0.4
+    assert d["tip_stiffness_n_per_mm"] > 0
+    assert len(d["under_tip_force"]["catheter_tip_mm"]) == 3
