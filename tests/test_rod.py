@@ -41,6 +41,7 @@ from softcath.kinematics import (
 from softcath.kinematics.rod import rod_law, uniform_result
 from softcath.kinematics.rod_fast import RodTable
 from softcath.mpam import get_model
+from softcath.units import KPA
 
 # The physically possible offset (the 8 mm body: an MPAM of 0.55 mm radius has
 # its centre at most 3.45 mm from the axis) and the ideal braid as the law.
@@ -48,7 +49,7 @@ D = PAPER_PROTOTYPE.replace(muscle_offset=3.2e-3,
                             muscle=PAPER_PROTOTYPE.muscle.replace(law="ideal"))
 # Muscles exactly 120 degrees apart (the prototype's are only "approximately").
 D120 = D.replace(muscle_angles=(0.0, 2 * math.pi / 3, 4 * math.pi / 3))
-KPA = 1e3
+
 L0 = D.backbone_length
 
 
