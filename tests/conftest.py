@@ -7,14 +7,20 @@ green run means every test ran. A plain ``pytest`` on a partial install
 skips such tests with their reason: a test of an extra calls
 ``support.extras.need("plot")`` (or ``pytest.importorskip``) before it imports
 the extra, and ``make test-core`` (scripts/test-core.sh, run by .ci/run) holds
-the suite to that on a core-only install.
+the suite to that on a core-only install. A test module or test that still
+stops on a missing extra (softcath's ``MissingExtraError``, or a
+``ModuleNotFoundError`` of a module an extra provides) is reported as skipped
+with the extra to install, not as an error; any other import error stays one.
 """
 
 from __future__ import annotations
 
 import os
+import re
 
 import pytest
+
+from softcath.extras import MissingExtraError, extra_for_module
 
 _NO_SKIP = os.environ.get("SOFTCATH_NO_SKIP", "") not in ("", "0")
 
@@ -27,13 +33,39 @@ def _fail_skip(report) -> None:
                            f"(make test installs what tests need): {reason}")
 
 
+def _missing_extra(text: str) -> str | None:
+    """The skip reason if ``text`` (an error report) is a missing optional extra, else None."""
+    m = re.search(r"MissingExtraError: (.+)", text)
+    if m:
+        return m.group(1).strip()
+    m = re.search(r"ModuleNotFoundError: No module named '([\w.]+)'", text)
+    extra = extra_for_module(m.group(1)) if m else None
+    if extra:
+        return f"needs the {extra} extra ({m.group(1)} missing): pip install 'softcath[{extra}]'"
+    return None
+
+
+def _skip_missing_extra(report, path: str) -> None:
+    if report.failed:
+        reason = _missing_extra(str(report.longrepr))
+        if reason:
+            report.outcome = "skipped"
+            report.longrepr = (path, 0, f"Skipped: {reason}")
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_makereport(item, call):
     outcome = yield
-    _fail_skip(outcome.get_result())
+    report = outcome.get_result()
+    if call.excinfo is not None and call.excinfo.errisinstance((MissingExtraError,
+                                                                ModuleNotFoundError)):
+        _skip_missing_extra(report, str(item.path))
+    _fail_skip(report)
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_make_collect_report(collector):
     outcome = yield
-    _fail_skip(outcome.get_result())
+    report = outcome.get_result()
+    _skip_missing_extra(report, str(getattr(collector, "path", "")))
+    _fail_skip(report)
