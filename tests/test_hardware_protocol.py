@@ -107,6 +107,17 @@ def test_gains_round_trip_through_fixed_point():
     assert abs(back.kd - g.kd) <= 0.5 / 256 * 1e-3 / 100
     with pytest.raises(P.ProtocolError):
         P.Gains(kp=-1, ki=0, kd=0).to_wire()
+    with pytest.raises(P.ProtocolError, match="outside the firmware's range"):
+        P.Gains(kp=0.0, ki=0.03, kd=0).to_wire()  # no proportional action: below FW_KP_MIN
+
+
+def test_gain_limits_are_the_firmwares():
+    header = (firmware_dir() / "src" / "fw_core.h").read_text()
+    limits = {k.lower(): int(v) for k, v in
+              re.findall(r"#define\s+FW_(K[PID]_M(?:AX|IN))\s+(\d+)L", header)}
+    for name, (lo, hi) in P.GAIN_LIMITS_WIRE.items():
+        assert limits[f"{name}_max"] == hi
+        assert limits.get(f"{name}_min", 0) == lo
 
 
 @settings(max_examples=300, deadline=None)

@@ -75,6 +75,30 @@ void split_duty(int16_t u, uint16_t deadband, uint16_t *fill, uint16_t *bleed)
     }
 }
 
+static inline __attribute__((always_inline)) uint16_t ceiling(int16_t p, int16_t rate_q8)
+{
+    /* where the pressure will be once a shut fill valve has stopped flowing:
+     * 2^FW_CEILING_LEAD_SHIFT ticks ahead at the filtered rate (Q8 dkPa per
+     * tick, at most 127 dkPa) -- shifts only, the tick's budget is tight */
+    int16_t ahead = rate_q8 > 0 ? (int16_t)(rate_q8 >> (8 - FW_CEILING_LEAD_SHIFT)) : 0;
+    int16_t room = (int16_t)(FW_CEILING_DKPA - p - ahead);
+    if (room >= (1 << FW_CEILING_SHIFT))
+        return 1000;
+    if (room <= 0)
+        return 0;
+    return (uint16_t)asr(mul16(room, 1000), FW_CEILING_SHIFT);
+}
+
+uint16_t fill_ceiling(int16_t p, int16_t rate_q8)
+{
+    return ceiling(p, rate_q8);
+}
+
+/* Below this pressure no rate can reach the ceiling within the lead (the
+ * filtered rate is at most 127 dkPa a tick): skip the arithmetic there. */
+#define CEILING_FROM_DKPA \
+    (FW_CEILING_DKPA - (1 << FW_CEILING_SHIFT) - (127 << FW_CEILING_LEAD_SHIFT))
+
 int16_t code_to_dkpa(uint16_t code)
 {
     /* p = (V - 0.5 V) / 4 V * 1034.2 kPa with V = code * 5 V / 1024 (datasheet
@@ -234,7 +258,7 @@ void fw_handle(fw_t *fw, const uint8_t *frame, uint8_t len)
         int32_t kd = (int32_t)get_u32(pl + 9);
         uint16_t db = get_u16(pl + 13);
         host_alive(fw, seq);
-        if ((m > 2 && m != 0xFF) || kp < 0 || kp > FW_KP_MAX || ki < 0 || ki > FW_KI_MAX ||
+        if ((m > 2 && m != 0xFF) || kp < FW_KP_MIN || kp > FW_KP_MAX || ki < 0 || ki > FW_KI_MAX ||
             kd < 0 || kd > FW_KD_MAX || db > 1000) {
             fw->rx_msg_errors++;
             ack(fw, seq, type, ACK_BAD_PAYLOAD);
@@ -378,6 +402,11 @@ void fw_tick(fw_t *fw, const uint16_t adc[5])
     for (uint8_t i = 0; i < 3; i++) {
         int16_t u = pid_step(&fw->gains[i], &fw->pid[i], (int16_t)fw->sp[i], fw->p[i]);
         split_duty(u, fw->gains[i].deadband, &fw->fill[i], &fw->bleed[i]);
+        if (fw->fill[i] && fw->p[i] >= CEILING_FROM_DKPA) {
+            uint16_t cap = ceiling(fw->p[i], (int16_t)fw->pid[i].dfilt);
+            if (fw->fill[i] > cap)
+                fw->fill[i] = cap;
+        }
     }
 }
 

@@ -58,13 +58,29 @@ _Static_assert((FW_BAUD_ACTUAL > FW_BAUD ? FW_BAUD_ACTUAL - FW_BAUD : FW_BAUD - 
 #define FW_REPLY_QUEUE 8
 #define FW_REPLIES_PER_TICK 1
 
-/* Gain limits: each gain fits a signed 16-bit word, so pid_step multiplies
- * 16 x 16 -> 32 bits (no overflow, and three times cheaper on the AVR than
- * 32 x 32): kp up to 128 permille per dkPa, ki up to 0.5 permille per dkPa
- * per tick, kd up to 128 permille per (dkPa per tick). */
-#define FW_KP_MAX 32767L
-#define FW_KI_MAX 32767L
-#define FW_KD_MAX 32767L
+/* Gain limits. Inside them the default plant in simavr settles without a
+ * limit cycle for every gain tried (docs/firmware.md, "Gain limits"): kp up
+ * to 1 permille per dkPa (0.01 duty/kPa, half the kp that limit-cycles with
+ * the 1-2 ms sample-to-valve delay), ki up to 512/65536 permille per dkPa per
+ * tick (0.078 duty/(kPa s)), kd up to 6 permille per (dkPa per tick)
+ * (6e-5 duty/(kPa/s)); 2.5, 2.6 and 4 times the defaults. Each fits a signed
+ * 16-bit word, as pid_step's 16 x 16 -> 32-bit products need. */
+#define FW_KP_MAX 256L
+#define FW_KI_MAX 512L
+#define FW_KD_MAX 1536L
+/* The pressure ceiling, whatever the gains: no filling at or above the
+ * working maximum, and over the 2^FW_CEILING_SHIFT dkPa (25.6 kPa) below it
+ * at most a duty proportional to the room left. (Gains alone cannot keep
+ * the line below 827 kPa: a step to it overshoots by 2 kPa with the
+ * defaults and by up to 84 kPa with gains inside the old 16-bit limits.) */
+#define FW_CEILING_SHIFT 9
+#define FW_CEILING_DKPA (FW_MAX_SETPOINT_DKPA - FW_CEILING_MARGIN_DKPA)
+#define FW_CEILING_MARGIN_DKPA 40
+/* ... judged on the pressure 2^FW_CEILING_LEAD_SHIFT = 16 ticks ahead at its
+ * present rate: the fill valve's opening lags its duty by ~4 ms, and a
+ * sample reaches the valve 1-2 ms after it was taken. */
+#define FW_CEILING_LEAD_SHIFT 4
+#define FW_KP_MIN 26L
 #define FW_DFILT_SHIFT 2              /* derivative IIR: alpha = 1/4 per tick */
 /* Integral separation: integrate within +-20 kPa of the set-point, or
  * anywhere while the pressure moves slower than 2 dkPa per tick (200 kPa/s,
@@ -91,6 +107,9 @@ void pid_reset(pid_state_t *s);
  * (positive fills, negative bleeds). */
 int16_t pid_step(const pid_gains_t *g, pid_state_t *s, int16_t sp, int16_t p);
 void split_duty(int16_t u, uint16_t deadband, uint16_t *fill, uint16_t *bleed);
+/* The largest fill duty (permille) the ceiling allows at pressure p (dkPa)
+ * rising at rate_q8 (the PID's filtered rate, Q8 dkPa per tick). */
+uint16_t fill_ceiling(int16_t p, int16_t rate_q8);
 /* Transducer code (10 bit, 5 V reference) to gauge pressure in dkPa:
  * 0.5 V = 0 kPa, 4.5 V = 1034.2 kPa (ratiometric, Honeywell 0-150 psi). */
 int16_t code_to_dkpa(uint16_t code);

@@ -130,10 +130,11 @@ static void tx_write(const uint8_t *data, size_t len)
         fw.tx_dropped++; /* never block the control loop on a slow host */
         return;
     }
-    for (size_t i = 0; i < len; i++) {
-        tx_buf[tx_head] = data[i];
-        tx_head = (uint8_t)(tx_head + 1);
-    }
+    /* only this function moves tx_head: keep it in a register for the copy */
+    uint8_t head = tx_head;
+    for (size_t i = 0; i < len; i++)
+        tx_buf[head++] = data[i];
+    tx_head = head;
     UCSR0B |= (1 << UDRIE0);
 }
 

@@ -173,6 +173,20 @@ static void test_pid(void)
     CHECK(fill == 0 && bleed == 300, "split negative");
     split_duty(8, 10, &fill, &bleed);
     CHECK(fill == 0 && bleed == 0, "deadband shuts both");
+
+    /* the pressure ceiling: full fill a band below FW_CEILING_DKPA (4 kPa under
+     * 827 kPa), none at or above it, the room left in proportion in between */
+    const int16_t top = FW_CEILING_DKPA, band = 1 << FW_CEILING_SHIFT;
+    CHECK(top == 8270 - 40, "ceiling at 823 kPa");
+    CHECK(fill_ceiling(top - band, 0) == 1000 && fill_ceiling(0, 0) == 1000,
+          "no cap below the band");
+    CHECK(fill_ceiling(top - band / 2, 0) == 500, "half way: %u", fill_ceiling(top - band / 2, 0));
+    CHECK(fill_ceiling(top, 0) == 0 && fill_ceiling(9000, 0) == 0, "no fill at or above the top");
+    /* rising at 8 dkPa a tick, 2^FW_CEILING_LEAD_SHIFT ticks ahead is that much higher */
+    int16_t lead = 8 << FW_CEILING_LEAD_SHIFT;
+    CHECK(fill_ceiling(top - band / 2 - lead, 8 * 256) == 500, "judged ahead: %u",
+          fill_ceiling(top - band / 2 - lead, 8 * 256));
+    CHECK(fill_ceiling(top - band / 2, -8 * 256) == 500, "a falling pressure is not projected");
 }
 
 static void test_transfer(void)
@@ -306,6 +320,21 @@ static void test_safety(void)
     n = send(&fw, MSG_GAINS, 12, gp, 15, reply);
     decode(reply, n, raw);
     CHECK(raw[4] == ACK_BAD_PAYLOAD && fw.gains[0].kp == 102, "kp out of range refused");
+    put_u32(gp + 1, FW_KP_MAX + 1);
+    n = send(&fw, MSG_GAINS, 13, gp, 15, reply);
+    decode(reply, n, raw);
+    CHECK(raw[4] == ACK_BAD_PAYLOAD && fw.gains[0].kp == 102, "kp just above FW_KP_MAX refused");
+    put_u32(gp + 1, FW_KP_MAX);
+    put_u32(gp + 5, FW_KI_MAX + 1);
+    n = send(&fw, MSG_GAINS, 14, gp, 15, reply);
+    decode(reply, n, raw);
+    CHECK(raw[4] == ACK_BAD_PAYLOAD && fw.gains[0].ki == 197, "ki just above FW_KI_MAX refused");
+    put_u32(gp + 5, FW_KI_MAX);
+    put_u32(gp + 9, FW_KD_MAX);
+    n = send(&fw, MSG_GAINS, 15, gp, 15, reply);
+    decode(reply, n, raw);
+    CHECK(raw[4] == ACK_OK && fw.gains[0].kp == FW_KP_MAX && fw.gains[2].kd == FW_KD_MAX,
+          "the largest gains accepted");
 
     /* telemetry every FW_DEFAULT_TELEMETRY_MS ticks once the host spoke */
     int frames = 0;

@@ -380,6 +380,46 @@ def run_fault(backend, kind: str, *, pressure_pa: float = 689.4e3, hold_s: float
                        state.setpoints_pa, counters)
 
 
+_STALL_ATTEMPTS = 3
+
+
+def _pressurise_then_stall(backend, target: np.ndarray, hold_s: float):
+    """Run the stand-in loop until the muscles are up, then stop it.
+
+    Returns (simulated time of the stall, frame counters then), or
+    (None, None) when the firmware's watchdog had already tripped.
+    """
+    stall = threading.Event()
+    failures: list[BaseException] = []
+
+    def host_loop() -> None:
+        try:
+            while not stall.wait(_HOST_LOOP_S):
+                backend.set_pressures(target)
+                backend.heartbeat()
+        except BaseException as exc:  # reported below
+            failures.append(exc)
+
+    thread = threading.Thread(target=host_loop, name="hil-host-loop", daemon=True)
+    thread.start()
+    # until the muscles are up (paced: simulated time follows the wall clock)
+    deadline = time.monotonic() + max(10.0, 20 * hold_s)
+    start = backend.time_s
+    while time.monotonic() < deadline and "watchdog" not in backend.read().faults and not (
+            backend.plant.muscle_pa.min() >= 0.95 * target.min()
+            and backend.time_s >= start + hold_s):
+        time.sleep(0.01)
+    before = _counters(backend.link.latest)
+    with backend._lock:  # between two exchanges: the trace and the clock agree
+        t_fault = backend.time_s
+        stall.set()
+        early = "watchdog" in backend.read().faults
+    thread.join()
+    if failures:
+        raise failures[0]
+    return (None, None) if early else (t_fault, before)
+
+
 def _run_host_stall(backend, pressure_pa: float, hold_s: float, observe_s: float
                     ) -> FaultResult:
     """The host's control loop stops ticking; its process, back-end and link stay up.
@@ -396,38 +436,17 @@ def _run_host_stall(backend, pressure_pa: float, hold_s: float, observe_s: float
                          "trace (--backend simavr): it stops a host thread in real time")
     check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1e-3)
     target = np.full(3, float(pressure_pa))
-    stall = threading.Event()
-    failures: list[BaseException] = []
-
-    def host_loop() -> None:
-        try:
-            while not stall.wait(_HOST_LOOP_S):
-                backend.set_pressures(target)
-                backend.heartbeat()
-        except BaseException as exc:  # reported below
-            failures.append(exc)
-
-    thread = threading.Thread(target=host_loop, name="hil-host-loop", daemon=True)
-    thread.start()
-    # until the muscles are up (paced: simulated time follows the wall clock)
-    deadline = time.monotonic() + max(10.0, 20 * hold_s)
-    while time.monotonic() < deadline and not (
-            backend.plant.muscle_pa.min() >= 0.95 * pressure_pa and backend.time_s >= hold_s):
-        time.sleep(0.01)
-    before = _counters(backend.link.latest)
-    with backend._lock:  # between two exchanges: the trace and the clock agree
-        t_fault = backend.time_s
-        stall.set()
-        early = "watchdog" in backend.read().faults
-    if early:  # the stand-in loop itself missed 240 ms: the figure would be meaningless
-        stall.set()
-        thread.join()
-        raise BackendError("the host loop stalled on its own before the test stopped it (the "
-                           "firmware's watchdog vented first): the machine is too busy; "
-                           "try again")
-    thread.join()
-    if failures:
-        raise failures[0]
+    for _attempt in range(_STALL_ATTEMPTS):
+        t_fault, before = _pressurise_then_stall(backend, target, hold_s)
+        if t_fault is not None:
+            break
+        # the stand-in loop missed 240 ms by itself (a busy machine) and the
+        # firmware vented before the stall: the figure would mean nothing
+        backend.reset()
+    else:
+        raise BackendError(f"the host loop stalled on its own before the test stopped it, "
+                           f"{_STALL_ATTEMPTS} times (the firmware's watchdog vented first): "
+                           "the machine is too busy")
     end = time.monotonic() + 10.0 * observe_s + 5.0
     while backend.time_s < t_fault + observe_s + 0.01 and time.monotonic() < end:
         time.sleep(0.01)

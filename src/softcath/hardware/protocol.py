@@ -32,7 +32,7 @@ __all__ = [
     "MSG_SETPOINT", "MSG_GAINS", "MSG_HEARTBEAT", "MSG_ESTOP", "MSG_RESET", "MSG_CONFIG",
     "MSG_HELLO", "MSG_SETPOINT_STREAM", "MSG_TELEMETRY", "MSG_ACK", "MSG_INFO",
     "ACK_OK", "ACK_CLAMPED", "ACK_REFUSED", "ACK_BAD_PAYLOAD", "ACK_UNKNOWN", "ACK_NAMES",
-    "STATUS_BITS", "TELEMETRY_FIELDS", "INFO_FIELDS", "field_offsets",
+    "STATUS_BITS", "GAIN_LIMITS_WIRE", "TELEMETRY_FIELDS", "INFO_FIELDS", "field_offsets",
     "crc16", "crc16_reference", "cobs_encode", "cobs_decode", "build_frame",
     "Frame", "FrameParser", "Telemetry", "Ack", "Info", "Gains", "ProtocolError",
     "encode_setpoints", "encode_gains", "encode_config", "decode_message",
@@ -111,6 +111,10 @@ _GAINS = struct.Struct("<BiiiH")
 assert _TELEMETRY.size == LEN_TELEMETRY and _INFO.size == LEN_INFO and _GAINS.size == LEN_GAINS
 
 DKPA = 100.0  #: pascals per wire unit (0.1 kPa)
+
+#: The gains the firmware accepts, in wire units: (FW_KP_MIN, FW_KP_MAX) etc. of
+#: fw_core.h, where docs/firmware.md ("Gain limits") gives how they were chosen.
+GAIN_LIMITS_WIRE = {"kp": (26, 256), "ki": (0, 512), "kd": (0, 1536)}
 
 
 class ProtocolError(InputError):
@@ -332,13 +336,17 @@ class Gains:
         ki = round(self.ki * 100.0 * tick_s * 65536)
         kd = round(self.kd * 100.0 / tick_s * 256)
         db = round(self.deadband * 1000)
-        # the firmware's limits (FW_KP_MAX etc. in fw_core.h): signed 16-bit gains
-        limits = {"kp": 32767 / 256 / 100.0, "ki": 32767 / 65536 / tick_s / 100.0,
-                  "kd": 32767 / 256 * tick_s / 100.0}
+        # the firmware's limits (FW_KP_MIN, FW_KP_MAX ... in fw_core.h), in physical units
+        back = Gains.from_wire(GAIN_LIMITS_WIRE["kp"][1], GAIN_LIMITS_WIRE["ki"][1],
+                               GAIN_LIMITS_WIRE["kd"][1], 0, tick_s)
+        low = Gains.from_wire(GAIN_LIMITS_WIRE["kp"][0], 0, 0, 0, tick_s)
         for name, v in (("kp", kp), ("ki", ki), ("kd", kd)):
-            if v > 32767:
-                raise ProtocolError(f"gain {name} = {getattr(self, name):g} is above the "
-                                    f"firmware's limit {limits[name]:.4g}")
+            lo, hi = GAIN_LIMITS_WIRE[name]
+            if not lo <= v <= hi:
+                raise ProtocolError(
+                    f"gain {name} = {getattr(self, name):g} is outside the firmware's range "
+                    f"[{getattr(low, name):.4g}, {getattr(back, name):.4g}] "
+                    f"(duty per kPa, per kPa·s, per kPa/s for kp, ki, kd)")
         if db > 1000:
             raise ProtocolError(f"deadband = {self.deadband} must be at most 1 (100 % duty)")
         return kp, ki, kd, db
