@@ -15,6 +15,10 @@ heartbeats, as extra tabs would), and reports:
 
     .venv/bin/python benchmarks/soak_teleop.py              # 120 s, 4 clients
     .venv/bin/python benchmarks/soak_teleop.py --duration-s 20 --clients 8 --json
+    .venv/bin/python benchmarks/soak_teleop.py --attacks     # 50 MB body, 20 s flood
+
+``--attacks`` runs the attack figures of ``softcath bench --only app``
+(:mod:`softcath.app.bench`) with the 20 s flood of the recorded figure instead.
 
 Figures go to docs/performance.md ("Teleoperation app"), with machine and date.
 """
@@ -77,8 +81,21 @@ def main(argv=None) -> int:
     ap.add_argument("--warmup-s", type=float, default=10.0,
                     help="memory growth is measured from this time on, s (10)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--attacks", action="store_true",
+                    help="instead: a 50 MB body, a 20 s flood of ~750 stick posts a second "
+                         "and an E-stop in it, keep-alive GET latency")
+    ap.add_argument("--flood-s", type=float, default=20.0, help="flood length, s (20)")
+    ap.add_argument("--normal-priority", action="store_true",
+                    help="with --attacks: the loop at normal priority (--realtime-priority 0)")
     args = ap.parse_args(argv)
-    out = run(args.duration_s, args.clients, args.warmup_s)
+    if args.attacks:
+        from softcath.app.bench import run as attacks
+
+        extra = ("--realtime-priority", "0") if args.normal_priority else ()
+        out = {**attacks(flood_s=args.flood_s, teleop_args=extra),
+               "load_average_1min": round(os.getloadavg()[0], 2), "machine": machine_info()}
+    else:
+        out = run(args.duration_s, args.clients, args.warmup_s)
     if args.json:
         print(json.dumps(out))
     else:

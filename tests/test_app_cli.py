@@ -58,6 +58,10 @@ def one_line_error(capsys, argv, text):
     (["teleop", "--silence-s", "-1"], "--silence-s = -1 s is out of range"),
     (["teleop", "--stream-hz", "1000"], "--stream-hz = 1000 Hz is out of range"),
     (["teleop", "--record", "/nonexistent/dir/r.db"], "does not exist"),
+    (["teleop", "--realtime-priority", "100"], "--realtime-priority 100 is out of range"),
+    (["teleop", "--token-file", "/nonexistent/t"], "cannot be read"),
+    (["teleop", "--token-file", "/dev/null"], "is empty"),
+    (["teleop", "--token-file", "/dev/null", "--token", "abcdefghij"], "not both"),
     (["replay", "/nonexistent/r.db"], "does not exist"),
     (["export", "/nonexistent/r.db", "--csv", "x.csv"], "does not exist"),
 ])
@@ -84,6 +88,7 @@ def test_export_and_list(capsys, recording, tmp_path):
     assert data["rows"] == 40 and data["csv"] == str(out)
     assert "set_r_kpa" in data["columns"] and "tip_x_mm" in data["columns"]
     assert out.read_text().count("\n") == 41  # header + 40 rows
+    assert out.stat().st_mode & 0o007 == 0  # not for every user of the machine
     assert main(["export", str(recording), "--csv", str(out)]) == 0
     assert "rows" in capsys.readouterr().out
     assert main(["replay", str(recording), "--list", "--json"]) == 0

@@ -26,6 +26,7 @@ BENCHMARKS: dict[str, str] = {
     "sweep": "softcath.sweep.bench:run",
     "hil": "softcath.hardware.bench:run",
     "vision": "softcath.vision.bench:run",
+    "app": "softcath.app.bench:run",
 }
 
 

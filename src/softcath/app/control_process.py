@@ -175,6 +175,26 @@ class _Child:
                 with contextlib.suppress(Exception):
                     self.send(("stopped", final))
 
+    def _realtime_threads(self) -> None:
+        """Every thread of this process at the loop's SCHED_FIFO priority, if the loop has it.
+
+        The loop's thread alone at real-time priority is not enough: the threads
+        beside it (commands, publishing the state, the recorder's writer, the
+        silence watchdog) share its interpreter lock, and one of them preempted by
+        the busy machine while it holds the lock stalls the loop behind it. Each
+        sleeps most of the time and works for microseconds to a fraction of a
+        millisecond at a time. The pose process, a process of its own, stays at
+        normal priority (nice 5).
+        """
+        loop = self.session.loop
+        prio = getattr(loop, "realtime_priority", None)
+        if prio is None or getattr(loop, "realtime_error", None):
+            return
+        with contextlib.suppress(OSError):
+            for tid in os.listdir("/proc/self/task"):
+                with contextlib.suppress(AttributeError, OSError, ValueError):
+                    os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio))
+
     def _serve(self) -> None:
         publisher = None
         while True:
@@ -191,6 +211,7 @@ class _Child:
                     publisher = threading.Thread(target=self.publish, daemon=True,
                                                  name="softcath-publish")
                     publisher.start()
+                    self._realtime_threads()
                     self.send(("started",))
                 except BaseException as exc:  # noqa: BLE001 - the parent raises it
                     self.send(("error", _picklable(exc)))
@@ -349,12 +370,17 @@ class SessionProcess:
                     self._wake.wait()
                 if not self._queue:
                     return
-                msg = self._queue.popleft()
-            try:
-                with self._send_lock:
+            # Popped and sent under the send lock: an E-stop or reset sent directly
+            # (``_post``) cannot slip between a stick's pop and its send.
+            with self._send_lock:
+                with self._lock:
+                    if not self._queue:
+                        continue
+                    msg = self._queue.popleft()
+                try:
                     self._conn.send(msg)
-            except (OSError, ValueError):
-                return  # the child is gone; _read fails the waiting replies
+                except (OSError, ValueError):
+                    return  # the child is gone; _read fails the waiting replies
 
     def _post(self, name: str, *args: Any, wait: bool = False) -> Any:
         """Queue a command for the child; with ``wait``, return its answer (or raise)."""
@@ -368,6 +394,10 @@ class SessionProcess:
                 mid = self._next_id
                 self._next_id += 1
                 reply = self._replies[mid] = _Reply()
+                # Sent from here, ahead of anything queued: an E-stop overtakes the sticks
+                # sent before it, and none of them may move the tip after a reset.
+                if name in ("estop", "reset"):
+                    self._queue.clear()
             else:
                 # The newest stick, target or heartbeat replaces one of its kind not yet sent.
                 for i, queued in enumerate(self._queue):
@@ -378,10 +408,16 @@ class SessionProcess:
                 if len(self._queue) >= _QUEUE_LIMIT:
                     self._dropped += 1
                     return None
-            self._queue.append(("cmd", mid, name, args))
-            self._wake.notify()
-        if reply is None:
-            return None
+            if not wait:
+                self._queue.append(("cmd", mid, name, args))
+                self._wake.notify()
+                return None
+        try:
+            with self._send_lock:
+                self._conn.send(("cmd", mid, name, args))
+        except (OSError, ValueError):
+            raise ControlProcessError("the control process has ended; restart softcath "
+                                      "teleop") from None
         if not reply.done.wait(self.answer_timeout_s):
             with self._lock:
                 self._replies.pop(mid, None)

@@ -400,13 +400,28 @@ class _Guard:
 
 
 async def _refuse_http(send, status: int, detail: str,
-                       extra: list[tuple[bytes, bytes]] = ()) -> None:
+                       extra: list[tuple[bytes, bytes]] = (), close: bool = True) -> None:
     body = json.dumps({"detail": detail}).encode()
-    await send({"type": "http.response.start", "status": status,
-                "headers": [(b"content-type", b"application/json"),
-                            (b"content-length", str(len(body)).encode()),
-                            (b"connection", b"close"), *extra]})
+    headers = [(b"content-type", b"application/json"),
+               (b"content-length", str(len(body)).encode()), *extra]
+    if close:  # the body was not read: the connection cannot carry another request
+        headers.append((b"connection", b"close"))
+    await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})
+
+
+async def _drain(receive, limit: int) -> bool:
+    """Read and drop a request body of at most ``limit`` bytes; False if it is larger."""
+    size, more = 0, True
+    while more:
+        message = await receive()
+        if message["type"] != "http.request":
+            return False
+        size += len(message.get("body", b""))
+        more = message.get("more_body", False)
+        if size > limit:
+            return False
+    return True
 
 
 class _BodyLimit:
@@ -515,10 +530,14 @@ class _RateLimit:
             bucket = self.buckets[client] = _Bucket(self.rate, self.burst)
         if not bucket.take():
             self.refused += 1
+            # A small body is read and dropped, so the client's connection stays usable.
+            length = _headers(scope).get("content-length", "")
+            small = length.isdigit() and int(length) <= MAX_BODY_BYTES
+            kept = small and await _drain(receive, MAX_BODY_BYTES)
             return await _refuse_http(
                 send, 429, f"more than {self.rate:g} commands a second from {client} "
                            "(POST /api/estop is never limited)",
-                [(b"retry-after", b"1")])
+                [(b"retry-after", b"1")], close=not kept)
         return await self.app(scope, receive, send)
 
 

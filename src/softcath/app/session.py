@@ -199,6 +199,7 @@ class TeleopSession:
         self._vent_reason: str | None = None
         self._silence_vents = 0
         self._silence_errors = 0
+        self._last_estop_unix_s: float | None = None
         self._silence_last_error: str | None = None
         self._pending_stick: tuple[int, int, float | None, float] | None = None
         self._lat_event: collections.deque = collections.deque(maxlen=5000)
@@ -363,6 +364,8 @@ class TeleopSession:
         """Vent every muscle now; set-points stay zero until :meth:`reset`."""
         self._touch(arm=False)
         self._vent("operator", "E-stop pressed")
+        with self._lock:
+            self._last_estop_unix_s = time.time()  # when it reached the loop and back-end
 
     def reset(self) -> None:
         """Clear an E-stop or a vent; the stick returns to centre."""
@@ -434,6 +437,7 @@ class TeleopSession:
             lat_r = list(self._lat_receive)
             vents = self._silence_vents
             vent_errors, vent_error = self._silence_errors, self._silence_last_error
+            last_estop = self._last_estop_unix_s
         elapsed = None if self._started_mono is None else time.monotonic() - self._started_mono
         loop_stats = None
         if hasattr(self.loop, "stats"):
@@ -454,6 +458,8 @@ class TeleopSession:
             "silence_vents": vents,
             "silence_vent_errors": vent_errors,
             "silence_last_error": vent_error,
+            "last_estop_unix_s": last_estop,
             "recording": None if self.recorder is None else self.recorder.stats(),
             "loop": loop_stats,
+            "loop_realtime_error": getattr(self.loop, "realtime_error", None),
         }

@@ -15,6 +15,9 @@ __all__ = ["register"]
 
 _LOOPBACK_HOSTS = ["127.0.0.1", "localhost", "::1", "[::1]"]
 
+#: SCHED_FIFO priority of the loop's thread unless told otherwise (where Linux allows it).
+DEFAULT_REALTIME_PRIORITY = 10
+
 #: The token from the environment (an argument is visible to every user in ``ps``).
 TOKEN_ENV = "SOFTCATH_TOKEN"
 
@@ -35,6 +38,12 @@ def register(sub) -> None:
     p.add_argument("--silence-s", type=float, default=None, metavar="S",
                    help="vent all muscles when no page has sent anything for this long, in s "
                         "(default 1.0)")
+    p.add_argument("--realtime-priority", type=int, default=DEFAULT_REALTIME_PRIORITY,
+                   metavar="N",
+                   help="run the loop's thread at SCHED_FIFO priority N (1-99) so that a busy "
+                        f"machine cannot delay its ticks (default {DEFAULT_REALTIME_PRIORITY}; "
+                        "needs root or CAP_SYS_NICE, else it runs normally and says so; "
+                        "0: never)")
 
     p = add_command(sub, "replay", _replay, "play a recording back on the teleoperation page",
                     design=False, needs=("web",))
@@ -158,9 +167,13 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
 
     # The loop, its back-end and the recording live in a process of their own: no
     # request to this one can hold the loop (softcath.app.control_process).
+    rt = args.realtime_priority
+    if not 0 <= rt <= 99:
+        raise InputError(f"--realtime-priority {rt} is out of range; allowed 0 (never) to 99")
     session = SessionProcess(SessionSpec(design, backend=args.backend, rate_hz=args.rate_hz,
                                          method=args.method, silence_s=silence,
-                                         record=args.record))
+                                         record=args.record,
+                                         loop_kwargs={"realtime_priority": rt or None}))
     try:
         app = create_app(session, token=args.token, allowed_hosts=allowed,
                          stream_hz=stream_hz)
@@ -181,6 +194,10 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
             "recording": stats["recording"]}
     rows = [("back-end", args.backend), ("served (s)", round(elapsed, 1)),
             ("loop steps", stats["steps"]), ("vents on silence", stats["silence_vents"])]
+    loop = stats.get("loop") or {}
+    if loop.get("ticks"):
+        rows.append(("loop ticks missed", f"{loop['missed']} of {loop['ticks']}"
+                     + ("" if loop.get("realtime") else " (normal priority)")))
     p95 = stats["stick_event_to_setpoint"]["p95_ms"]
     if p95 is not None:
         rows.append(("stick -> set-point p95 (ms)", p95))
