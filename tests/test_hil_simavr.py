@@ -254,7 +254,7 @@ def test_no_gains_the_firmware_accepts_take_a_step_to_827_kpa_past_it(sim, kp, k
 
 
 def test_gains_outside_the_limits_are_refused(sim):
-    # the 16-bit maxima took a step to 827 kPa to 877.7 kPa (pure integral)
+    # the 16-bit maxima took a step to 827 kPa to 911.5 kPa (kp 0, ki 32767: pure integral)
     for gains in ((0, 32767, 0), (32767, 0, 0), (102, 197, 1537), (25, 197, 384)):
         ack = sim.request(P.MSG_GAINS, struct.pack("<BiiiH", 0xFF, *gains, 10))
         assert ack.result == P.ACK_BAD_PAYLOAD, gains

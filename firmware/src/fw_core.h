@@ -59,28 +59,31 @@ _Static_assert((FW_BAUD_ACTUAL > FW_BAUD ? FW_BAUD_ACTUAL - FW_BAUD : FW_BAUD - 
 #define FW_REPLIES_PER_TICK 1
 
 /* Gain limits. Inside them the default plant in simavr settles without a
- * limit cycle for every gain tried (docs/firmware.md, "Gain limits"): kp up
- * to 1 permille per dkPa (0.01 duty/kPa, half the kp that limit-cycles with
- * the 1-2 ms sample-to-valve delay), ki up to 512/65536 permille per dkPa per
- * tick (0.078 duty/(kPa s)), kd up to 6 permille per (dkPa per tick)
- * (6e-5 duty/(kPa/s)); 2.5, 2.6 and 4 times the defaults. Each fits a signed
- * 16-bit word, as pid_step's 16 x 16 -> 32-bit products need. */
+ * limit cycle for every gain tried (docs/firmware.md, "Gain limits"): kp
+ * from 0.1 to 1 permille per dkPa (0.001-0.01 duty/kPa: the top is half the
+ * kp that limit-cycles with the 1-2 ms sample-to-valve delay, and below the
+ * bottom a mostly integral controller oscillates), ki up to 512/65536
+ * permille per dkPa per tick (0.078 duty/(kPa s)), kd up to 6 permille per
+ * (dkPa per tick) (6e-5 duty/(kPa/s)). Each fits a signed 16-bit word, as
+ * pid_step's 16 x 16 -> 32-bit products need. */
+#define FW_KP_MIN 26L
 #define FW_KP_MAX 256L
 #define FW_KI_MAX 512L
 #define FW_KD_MAX 1536L
-/* The pressure ceiling, whatever the gains: no filling at or above the
- * working maximum, and over the 2^FW_CEILING_SHIFT dkPa (25.6 kPa) below it
- * at most a duty proportional to the room left. (Gains alone cannot keep
- * the line below 827 kPa: a step to it overshoots by 2 kPa with the
- * defaults and by up to 84 kPa with gains inside the old 16-bit limits.) */
-#define FW_CEILING_SHIFT 9
-#define FW_CEILING_DKPA (FW_MAX_SETPOINT_DKPA - FW_CEILING_MARGIN_DKPA)
+/* The pressure ceiling, whatever the gains: no filling at or above
+ * FW_CEILING_DKPA, 4 kPa under the working maximum, and over the
+ * 2^FW_CEILING_SHIFT dkPa (51.2 kPa) below it at most a duty proportional
+ * to the room left. (Gains alone cannot keep the line below 827 kPa: a step
+ * to it overshoots by 2 kPa with the defaults and by up to 85 kPa with gains
+ * inside the old 16-bit limits; the margin covers the ADC's 1.26 kPa steps
+ * and the valve still closing.) */
 #define FW_CEILING_MARGIN_DKPA 40
-/* ... judged on the pressure 2^FW_CEILING_LEAD_SHIFT = 16 ticks ahead at its
- * present rate: the fill valve's opening lags its duty by ~4 ms, and a
- * sample reaches the valve 1-2 ms after it was taken. */
+#define FW_CEILING_DKPA (FW_MAX_SETPOINT_DKPA - FW_CEILING_MARGIN_DKPA)
+#define FW_CEILING_SHIFT 9
+/* The room is judged on the pressure 2^FW_CEILING_LEAD_SHIFT = 16 ticks
+ * ahead at its present rate: the fill valve's opening lags its duty by
+ * ~4 ms, and a sample reaches the valve 1-2 ms after it was taken. */
 #define FW_CEILING_LEAD_SHIFT 4
-#define FW_KP_MIN 26L
 #define FW_DFILT_SHIFT 2              /* derivative IIR: alpha = 1/4 per tick */
 /* Integral separation: integrate within +-20 kPa of the set-point, or
  * anywhere while the pressure moves slower than 2 dkPa per tick (200 kPa/s,
