@@ -199,8 +199,12 @@ def _integrate(u: np.ndarray, eps: np.ndarray, h: float):
 
 # --------------------------------------------------------------------------- uniform strain
 
-def _uniform_map(design, law, p, free, y):
-    """One pass of the uniform-strain balance for rows ``y = (u1, u2, u3, eps, tau1..3)``."""
+def _uniform_geometry(design, y):
+    """The balances of uniform strains ``y = (u1, u2, u3, eps, tau1..3)`` without the law.
+
+    Returns the strains the tensions ``tau`` call for, (N, 4), and the muscles'
+    lengths over the guided part for the strains ``y`` holds, (N, 3).
+    """
     r = _offsets(design)
     ei, gj, ea = design.flexural_rigidity, design.torsional_rigidity, design.axial_rigidity
     u, eps, tau = y[:, :3], y[:, 3], y[:, 4:]
@@ -211,12 +215,19 @@ def _uniform_map(design, law, p, free, y):
     what = w / wn[..., None]
     m = -np.einsum("ni,nij->nj", tau, _cross(r[None, :, :], what))
     nb = -np.einsum("ni,nij->nj", tau, what)
-    lengths = design.backbone_length * wn
+    strains = np.empty((y.shape[0], 4))
+    strains[:, 0] = m[:, 0] / ei
+    strains[:, 1] = m[:, 1] / ei
+    strains[:, 2] = m[:, 2] / gj
+    strains[:, 3] = nb[:, 2] / ea
+    return strains, design.backbone_length * wn
+
+
+def _uniform_map(design, law, p, free, y):
+    """One pass of the uniform-strain balance for rows ``y = (u1, u2, u3, eps, tau1..3)``."""
+    strains, lengths = _uniform_geometry(design, y)
     out = np.empty_like(y)
-    out[:, 0] = m[:, 0] / ei
-    out[:, 1] = m[:, 1] / ei
-    out[:, 2] = m[:, 2] / gj
-    out[:, 3] = nb[:, 2] / ea
+    out[:, :4] = strains
     out[:, 4:] = law.tension(p, lengths * design.muscle.length / design.backbone_length, free)
     return out, lengths
 
@@ -254,17 +265,30 @@ def solve_uniform(design: EndEffectorDesign, pressures_pa, *, mpam_model: str | 
     res, lengths = residual(y, np.arange(rows))
     err = np.max(np.abs(res), axis=1)
     active = np.flatnonzero(err > tolerance)
+    ratio = design.muscle.length / design.backbone_length
     it = 0
     while active.size and it < max_iterations:
         it += 1
         ya, ra = y[active], res[active]
-        jac = np.empty((active.size, 7, 7))
+        # Jacobian of (G(y) - y) * scale: the geometry by forward differences (cheap),
+        # the law through its slope dF/dL at the current lengths (one more law call).
         step_sizes = 1e-7 * np.maximum(np.abs(ya), 1.0 / scale * 1e-2)
+        g0, l0 = _uniform_geometry(design, ya)
+        mp = l0 * ratio
+        dl = 1e-9 * np.maximum(mp, 1e-3)
+        pa, fa = p[active], free[active]
+        t0 = law.tension(pa, mp, fa)
+        slope = (law.tension(pa, mp + dl, fa) - t0) / dl
+        jac = np.empty((active.size, 7, 7))
         for j in range(7):
             yp = ya.copy()
             yp[:, j] += step_sizes[:, j]
-            rp, _ = residual(yp, active)
-            jac[:, :, j] = (rp - ra) / step_sizes[:, j, None]
+            gj, lj = _uniform_geometry(design, yp)
+            dg = np.empty((active.size, 7))
+            dg[:, :4] = (gj - g0) / step_sizes[:, j, None]
+            dg[:, 4:] = slope * (lj - l0) * ratio / step_sizes[:, j, None]
+            dg[:, j] -= 1.0
+            jac[:, :, j] = dg * scale
         try:
             dy = -np.linalg.solve(jac, ra[..., None])[..., 0]
         except np.linalg.LinAlgError:

@@ -30,7 +30,7 @@ __all__ = ["RodTable", "rod_table", "FAST_GRID_POINTS"]
 #: Grid points per pressure axis (17^3 = 4,913 uniform solves when built).
 FAST_GRID_POINTS = 17
 #: A table whose measured tip error exceeds this is rebuilt on a twice finer grid
-#: (up to 65 points an axis): the fast path's accuracy target (m).
+#: (up to 33 points an axis): the fast path's accuracy target (m).
 FAST_TARGET_ERROR_M = 0.025e-3
 
 
@@ -43,7 +43,7 @@ class RodTable:
         for _ in range(3):
             self._build(design, mpam_model, points, check_points, seed)
             if target_error_m is None or not self.max_error_m > target_error_m \
-                    or points >= 65:
+                    or points >= 33:
                 break
             points = 2 * points - 1      # halve the spacing, keep the nodes
 
