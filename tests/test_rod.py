@@ -252,3 +252,17 @@ def test_tip_force_cli(capsys, tmp_path):
     assert d["converged"] and 0.1 < d["blocked_tip_force_n"] < 0.4
     assert d["tip_stiffness_n_per_mm"] > 0
     assert len(d["under_tip_force"]["catheter_tip_mm"]) == 3
+
+
+def test_model_ik_on_the_rod():
+    from softcath.inverse.solve import get_solver
+
+    solver = get_solver(D, "rod")
+    assert solver.forward.model == "rod"
+    table = solver.forward._table()
+    for target in ([4e-3, 3e-3], [-6e-3, -5e-3], [0.0, 9e-3]):
+        res = solver.solve(np.array(target), "model", predict="model")
+        assert res.converged
+        tip = table.tip(list(res.pressures_pa))
+        # the rod's own tip at the answer is the point the IK reached (model IK <= 0.1 mm)
+        assert np.hypot(tip[0] - res.reached_m[0], tip[1] - res.reached_m[1]) < 0.1e-3

@@ -21,6 +21,7 @@ __all__ = ["BENCHMARKS", "run_benchmarks", "timeit_us", "machine_info"]
 BENCHMARKS: dict[str, str] = {
     "mpam": "softcath.mpam.bench:run",
     "fk": "softcath.kinematics.bench:run",
+    "fk_rod": "softcath.kinematics.rod_bench:run",
     "ik": "softcath.inverse.bench:run",
     "loop": "softcath.control.bench:run",
     "sweep": "softcath.sweep.bench:run",

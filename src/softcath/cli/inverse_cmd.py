@@ -9,7 +9,14 @@ from __future__ import annotations
 import math
 
 from ..errors import InputError
-from ._common import Output, add_command, format_table, load_design_arg, plot_file
+from ._common import (
+    Output,
+    add_command,
+    add_model_arg,
+    format_table,
+    load_design_arg,
+    plot_file,
+)
 
 __all__ = ["register"]
 
@@ -23,6 +30,7 @@ def register(sub) -> None:
     p.add_argument("--target-mm", nargs=2, type=float, required=True, metavar=("X", "Y"),
                    help="target in the front view, mm")
     p.add_argument("--method", default="model", help=_METHOD_HELP)
+    add_model_arg(p)
 
     p = add_command(sub, "stick", _stick, "pressures for a thumb-stick position "
                     "(section 5.2: +-512 units)")
@@ -31,6 +39,7 @@ def register(sub) -> None:
     p.add_argument("--dead-zone", type=float, default=8.0, metavar="UNITS",
                    help="dead zone radius, stick units (default 8)")
     p.add_argument("--method", default="model", help=_METHOD_HELP)
+    add_model_arg(p)
 
     p = add_command(sub, "trace", _trace, "trace a line or a circle through the workspace "
                     "and list the pressures (Fig. 26, 27)")
@@ -38,6 +47,7 @@ def register(sub) -> None:
     p.add_argument("--points", type=int, default=None,
                    help="targets along the path (default 41 for a line, 72 for a circle)")
     p.add_argument("--method", default="model", help=_METHOD_HELP)
+    add_model_arg(p)
     p.add_argument("--start-mm", nargs=2, type=float, default=None, metavar=("X", "Y"),
                    help="line start, mm (default: 90%% of the way to the boundary at 195 deg)")
     p.add_argument("--end-mm", nargs=2, type=float, default=None, metavar=("X", "Y"),
@@ -60,6 +70,7 @@ def register(sub) -> None:
     p = add_command(sub, "ik-accuracy", _accuracy, "angular and distance error of both IK "
                     "methods against forward kinematics across the workspace")
     p.add_argument("--directions", type=int, default=72, help="rays from the origin (default 72)")
+    add_model_arg(p)
     p.add_argument("--rings", type=int, default=10,
                    help="targets per ray, evenly out to the hexagon's boundary (default 10)")
 
@@ -67,7 +78,7 @@ def register(sub) -> None:
 def _solver(args):
     from ..inverse.solve import get_solver
 
-    return get_solver(load_design_arg(args))
+    return get_solver(load_design_arg(args), getattr(args, "model", "paper"))
 
 
 def _check_method(method: str) -> str:

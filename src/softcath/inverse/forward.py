@@ -51,17 +51,22 @@ def tips_and_convergence(forward: ForwardModel, pressures_pa) -> tuple[np.ndarra
 
 
 class KinematicsForward:
-    """:func:`softcath.kinematics.solve_pose` behind the :class:`ForwardModel` protocol.
+    """A backbone model of :mod:`softcath.kinematics` behind the :class:`ForwardModel` protocol.
 
     Args:
         design: the end-effector.
-        method: ``solve_pose``'s method (``"fast"``: the closed-form segment solver).
+        method: the paper model's segment solver (``"fast"``: the closed form).
+        model: the backbone model, ``"paper"`` (``solve_pose``) or ``"rod"`` (the
+            Cosserat rod; its tips come from its per-design table, which is
+            cached on disk beside the inverse's own tables).
     """
 
-    def __init__(self, design: EndEffectorDesign, method: str = "fast") -> None:
+    def __init__(self, design: EndEffectorDesign, method: str = "fast",
+                 model: str = "paper") -> None:
         try:
             from .. import kinematics
             solve_pose = kinematics.solve_pose
+            backbone = kinematics.get_backbone_model(model)
         except (ImportError, AttributeError) as exc:
             raise ForwardUnavailable(
                 "inverse kinematics needs forward kinematics (softcath.kinematics.solve_pose), "
@@ -70,14 +75,40 @@ class KinematicsForward:
 
         self.design = design
         self.method = method
+        self.model = model
         self._solve = solve_pose
-        self.model_id = (f"softcath.kinematics:{method}:"
+        self._backbone = backbone
+        tag = "" if model == "paper" else f"{model}:"
+        self.model_id = (f"softcath.kinematics:{tag}{method}:"
                          f"{source_fingerprint('softcath.kinematics', 'softcath.mpam')}")
+        self._rod_table = None
+
+    def _table(self):
+        """The rod's table: from the disk cache when there, else built and stored."""
+        if self._rod_table is None:
+            from ..kinematics.rod_fast import RodTable
+            from .cache import design_key, load_arrays, save_arrays
+
+            name = "rodtable-" + design_key(self.design, model_id=self.model_id)
+            arrays = load_arrays(name)
+            if arrays is not None:
+                self._rod_table = RodTable.from_arrays(self.design, arrays)
+            else:
+                self._rod_table = RodTable(self.design)
+                save_arrays(name, self._rod_table.arrays())
+        return self._rod_table
 
     def _result(self, pressures_pa):
+        if self.model == "rod":
+            return self._table().pose(pressures_pa)
         return self._solve(self.design, pressures_pa, method=self.method)
 
     def _tips_converged(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.model == "rod":
+            from ..kinematics.inputs import check_pressures
+
+            check_pressures(self.design, p)
+            return self._table().tips(p), np.ones(p.shape[0], dtype=bool)
         res = self._solve(self.design, p, method=self.method, polylines=False)
         return (np.asarray(res.tip, dtype=float).reshape(-1, 3),
                 np.asarray(res.converged, bool).reshape(-1))

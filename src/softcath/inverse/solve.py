@@ -440,21 +440,24 @@ _SOLVERS: dict[str, IKSolver] = {}
 _SOLVERS_LOCK = threading.Lock()
 
 
-def get_solver(design: EndEffectorDesign) -> IKSolver:
-    """The :class:`IKSolver` of ``design`` (default forward model), built once per process."""
-    key = design_key(design)
+def get_solver(design: EndEffectorDesign, model: str = "paper") -> IKSolver:
+    """The :class:`IKSolver` of ``design`` inverting the backbone ``model`` (``"paper"`` or
+    ``"rod"``, :mod:`softcath.kinematics.models`), built once per process."""
+    key = design_key(design) if model == "paper" else design_key(design, model=model)
     with _SOLVERS_LOCK:
         solver = _SOLVERS.get(key)
         if solver is None:
-            solver = IKSolver(design)
+            forward = None if model == "paper" else KinematicsForward(design, model=model)
+            solver = IKSolver(design, forward)
             _SOLVERS[key] = solver
         return solver
 
 
 def solve_ik(design: EndEffectorDesign, target_m, method: str = "model", *,
-             predict: str = "model") -> IKResult:
+             predict: str = "model", model: str = "paper") -> IKResult:
     """Pressures (Pa) that put the tip of ``design`` at ``target_m`` (m, front view).
 
-    See :class:`IKSolver` and the module docstring for the two methods.
+    See :class:`IKSolver` and the module docstring for the two methods;
+    ``model`` is the backbone model inverted (:func:`get_solver`).
     """
-    return get_solver(design).solve(target_m, method, predict=predict)
+    return get_solver(design, model).solve(target_m, method, predict=predict)

@@ -47,6 +47,34 @@ class RodTable:
                 break
             points = 2 * points - 1      # halve the spacing, keep the nodes
 
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The table's data, for a cache on disk (:meth:`from_arrays` reads it back)."""
+        return {"values": self.values, "max_error_m": np.array(self.max_error_m),
+                "converged": np.array(self.converged), "max_twist": np.array(self.max_twist)}
+
+    @classmethod
+    def from_arrays(cls, design: EndEffectorDesign, arrays: dict[str, np.ndarray],
+                    mpam_model: str | None = None) -> RodTable:
+        """A table from :meth:`arrays` of the same design and law (the caller checks that)."""
+        self = cls.__new__(cls)
+        self.design, self.mpam_model = design, mpam_model
+        self._set_values(design, np.asarray(arrays["values"], dtype=float))
+        self.max_error_m = float(arrays["max_error_m"])
+        self.converged = bool(arrays["converged"])
+        self.max_twist = float(arrays["max_twist"])
+        return self
+
+    def _set_values(self, design, values: np.ndarray) -> None:
+        self.values = values
+        self.points = values.shape[0]
+        self.pmax = design.max_pressure
+        self._flat = self.values.reshape(-1, 6)
+        self._flat3 = np.ascontiguousarray(self._flat[:, :3])
+        self._py = self.values.tolist()
+        self._h = self.pmax / (self.points - 1)
+        self.l0 = design.backbone_length
+        self.link = design.tip_link_length
+
     def _build(self, design, mpam_model, points, check_points, seed) -> None:
         self.design = design
         self.mpam_model = mpam_model
@@ -59,14 +87,8 @@ class RodTable:
         self.max_twist = float(np.max(np.abs(st.curvature[:, 2])))
         g = self.points
         # Values at the nodes: u1, u2, eps, tau_R, tau_G, tau_B.
-        self.values = np.concatenate([st.curvature[:, :2], st.strain[:, None], st.tensions],
-                                     axis=1).reshape(g, g, g, 6)
-        self._flat = self.values.reshape(-1, 6)
-        self._flat3 = np.ascontiguousarray(self._flat[:, :3])
-        self._py = self.values.tolist()
-        self._h = self.pmax / (g - 1)
-        self.l0 = design.backbone_length
-        self.link = design.tip_link_length
+        self._set_values(design, np.concatenate(
+            [st.curvature[:, :2], st.strain[:, None], st.tensions], axis=1).reshape(g, g, g, 6))
         self.max_error_m = math.nan
         if check_points:
             rng = np.random.default_rng(seed)

@@ -1,0 +1,77 @@
+"""Speed and accuracy figures of the rod model for ``softcath bench`` (group ``fk_rod``).
+
+* ``fk_rod_reference_ms`` — :func:`~.rod.solve_rod`, the discretised rod
+  (40 elements), one pressure triple with R at 689.4 kPa (medians of three
+  rounds); ``fk_rod_wrench_ms`` the same with a 0.05 N lateral tip force (four
+  load steps); ``fk_rod_uniform_ms`` the exact uniform-strain solve of the
+  same triple;
+* ``fk_rod_table_build_s`` — building the fast table (grid solves and its
+  own error check); ``fk_rod_table_points`` its points per axis;
+* ``fk_rod_fast_us`` — one tip from the table in plain floats;
+  ``fk_rod_fast_pose_us`` the whole :class:`PoseResult` (polylines, tensions);
+* ``fk_rod_batch_poses_per_s`` — tips for 100,000 random triples;
+* ``fk_rod_fast_max_error_mm`` — the largest tip distance between table and
+  exact solve at 2,000 random triples of the pressure cube (a quarter with
+  one muscle off, a quarter with two off).
+
+The MPAM law is the braid-energy law (``softcath.mpam.braid_energy``), the
+energy-consistent law of the physical prototype; ``law=`` names another.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..bench import timeit_us
+from ..design import PAPER_PROTOTYPE, EndEffectorDesign
+
+__all__ = ["run"]
+
+
+def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "braid-energy",
+        check: int = 2000) -> dict:
+    """Measure the figures listed in the module docstring."""
+    from .rod import arc_pose, solve_rod, solve_uniform
+    from .rod_fast import RodTable
+
+    design = design.replace(muscle=design.muscle.replace(law=law))
+    p = [689.4e3, 0.0, 0.0]
+    ref, wrench, uni = [], [], []
+    for _ in range(3):
+        ref.append(timeit_us(lambda: solve_rod(design, p), min_time=0.0, repeat=3))
+        wrench.append(timeit_us(lambda: solve_rod(design, p, tip_force_n=[0.05, 0.0, 0.0]),
+                                min_time=0.0, repeat=1))
+        uni.append(timeit_us(lambda: solve_uniform(design, [p]), min_time=0.0, repeat=3))
+    t0 = time.perf_counter()
+    table = RodTable(design)
+    build_s = time.perf_counter() - t0
+    fast_us = timeit_us(lambda: table.tip(p), min_time=0.2)
+    pose_us = timeit_us(lambda: table.pose(p), min_time=0.2)
+    rng = np.random.default_rng(7)
+    batch = rng.uniform(0.0, design.max_pressure, (100_000, 3))
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.perf_counter()
+        table.tips(batch)
+        best = min(best, time.perf_counter() - t0)
+    pts = rng.uniform(0.0, design.max_pressure, (check, 3))
+    q = check // 4
+    pts[:q, 0] = 0.0
+    pts[q:2 * q, 1:] = 0.0
+    exact = solve_uniform(design, pts)
+    _, _, tips, _, _ = arc_pose(design, exact.curvature, exact.strain, nodes=2)
+    err = float(np.max(np.linalg.norm(table.tips(pts) - tips, axis=-1)))
+    return {
+        "fk_rod_reference_ms": float(np.median(ref)) / 1e3,
+        "fk_rod_wrench_ms": float(np.median(wrench)) / 1e3,
+        "fk_rod_uniform_ms": float(np.median(uni)) / 1e3,
+        "fk_rod_table_build_s": build_s,
+        "fk_rod_table_points": table.points,
+        "fk_rod_fast_us": fast_us,
+        "fk_rod_fast_pose_us": pose_us,
+        "fk_rod_batch_poses_per_s": batch.shape[0] / best,
+        "fk_rod_fast_max_error_mm": err * 1e3,
+        "fk_rod_table_self_check_mm": table.max_error_m * 1e3,
+    }
