@@ -19,7 +19,7 @@ __all__ = ["run"]
 
 def run() -> dict:
     from . import protocol as P
-    from .hil import run_step, run_watchdog
+    from .hil import run_fault, run_step, run_watchdog
     from .plant import PneumaticPlant
     from .simavr import SimavrBackend
 
@@ -47,6 +47,24 @@ def run() -> dict:
         w = run_watchdog(b)
         out["hil_watchdog_vent_ms"] = w.vent_started_s * 1e3
         out["hil_watchdog_below_20kpa_ms"] = w.below_20kpa_s * 1e3
+    with SimavrBackend(PAPER_PROTOTYPE) as b:
+        f = run_fault(b, "estop-noise")  # the first E-stop frame corrupted on the wire
+        out["hil_estop_noise_vent_ms"] = f.reaction_s * 1e3
+        out["hil_estop_noise_final_max_kpa"] = float(np.max(f.final_pa)) / 1e3
+    with SimavrBackend(PAPER_PROTOTYPE, lockstep=False, record=True) as b:
+        f = run_fault(b, "host-stall")  # paced: the host loop stops, in real time
+        out["hil_host_stall_vent_ms"] = f.reaction_s * 1e3
+        out["hil_host_stall_final_max_kpa"] = float(np.max(f.final_pa)) / 1e3
+    with SimavrBackend(PAPER_PROTOTYPE) as b:
+        # 100 valid HELLO frames back to back, each wanting an answer
+        b.set_pressures([689.4e3, 413e3, 551.6e3])
+        b.advance(0.3)
+        b.request(P.MSG_RESET)
+        b.set_pressures([689.4e3, 413e3, 551.6e3])
+        b.advance(0.02)
+        b.link.send_raw(b"".join(P.build_frame(P.MSG_HELLO, i) for i in range(100)))
+        b.advance(0.2)
+        out["hil_burst_tick_work_max_pct"] = float(b.link.latest.tick_load_max_pct)
 
     plant = PneumaticPlant()
     fill, bleed = np.array([0.3, 0.0, 0.1]), np.array([0.0, 0.2, 0.0])
