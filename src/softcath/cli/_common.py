@@ -16,7 +16,8 @@ import numpy as np
 from ..errors import BackendError, ConvergenceError, InputError, SoftcathError
 
 __all__ = ["ArgumentParser", "Output", "add_command", "load_design_arg", "add_model_arg",
-           "to_jsonable", "run_handler", "format_table", "parse_named_values", "plot_file",
+           "to_jsonable", "run_handler", "format_table", "format_columns", "parse_named_values",
+           "plot_file",
            "PLOT_SUFFIXES"]
 
 #: Picture formats ``--plot`` writes (matplotlib picks the format from the suffix).
@@ -166,6 +167,29 @@ def format_table(rows: list[tuple[str, Any]]) -> str:
         if isinstance(value, float):
             value = f"{value:.4g}"
         lines.append(f"{name.ljust(width)}  {value}")
+    return "\n".join(lines)
+
+
+def format_columns(header: tuple[str, ...], rows: list[tuple], *, right: tuple[int, ...] = (),
+                   wrap: dict[int, int] | None = None) -> str:
+    """A table of several columns; the columns in ``wrap`` (index -> width) are wrapped at
+    word boundaries onto more lines instead of being cut mid-word."""
+    import textwrap
+
+    wrap = wrap or {}
+    cells = [[str(v) for v in r] for r in [header, *rows]]
+    widths = [max(len(r[k]) if k not in wrap else min(len(r[k]), wrap[k]) for r in cells)
+              for k in range(len(header))]
+    lines = []
+    for r in cells:
+        parts = [textwrap.wrap(v, wrap[k], break_long_words=False) or [""] if k in wrap
+                 else [v] for k, v in enumerate(r)]
+        for j in range(max(len(p) for p in parts)):
+            line = []
+            for k, p in enumerate(parts):
+                v = p[j] if j < len(p) else ""
+                line.append(v.rjust(widths[k]) if k in right else v.ljust(widths[k]))
+            lines.append("  ".join(line).rstrip())
     return "\n".join(lines)
 
 

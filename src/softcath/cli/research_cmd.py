@@ -10,7 +10,14 @@ import math
 import sys
 
 from ..errors import InputError
-from ._common import Output, add_command, format_table, load_design_arg, plot_file
+from ._common import (
+    Output,
+    add_command,
+    format_columns,
+    format_table,
+    load_design_arg,
+    plot_file,
+)
 
 __all__ = ["register"]
 
@@ -276,17 +283,20 @@ def _reproduce(args) -> Output:
         "elapsed_s": rep.elapsed_s,
         "quick": rep.quick,
     }
-    lines = [f"{'what':<52} {'paper':>10} {'softcath':>10} {'diff':>9}  source"]
+    rows = []
     for c in rep.comparisons:
         paper = "-" if c.paper is None else f"{c.paper:.4g}"
         ours = "-" if c.softcath is None or not math.isfinite(c.softcath) else \
             f"{c.softcath:.4g}"
         diff = "-" if c.difference is None else f"{c.difference:+.3g}"
-        lines.append(f"{c.label[:52]:<52} {paper:>10} {ours:>10} {diff:>9}  {c.source}")
-    lines.append("")
-    for t in rep.timings:
-        lines.append(f"{t.label:<52} paper {t.paper_s:g} s, softcath {t.softcath_s:.3g} s "
-                     f"({t.speedup:.3g}x faster)")
+        rows.append((c.label, c.unit or "-", paper, ours, diff, c.source))
+    # The long labels wrap at word boundaries rather than being cut mid-word.
+    lines = [format_columns(("what", "unit", "paper", "softcath", "diff", "source"), rows,
+                            right=(2, 3, 4), wrap={0: 44, 5: 30}), ""]
+    lines.append(format_columns(
+        ("solve time of", "paper (s)", "softcath (s)", "faster by"),
+        [(t.label, f"{t.paper_s:g}", f"{t.softcath_s:.3g}", f"{t.speedup:.3g}x")
+         for t in rep.timings], right=(1, 2, 3), wrap={0: 44}))
     lines.append(f"report written to {rep.html_path} ({len(rep.figures)} figures, "
                  f"{rep.elapsed_s:.1f} s)")
     return Output(data, "\n".join(lines))

@@ -23,8 +23,14 @@ def _figure(width: float, height: float):
     return plt, plt.figure(figsize=(width, height))
 
 
-def plot_pose(design: EndEffectorDesign, pose: PoseResult, path: str | Path) -> Path:
-    """Two views of one pose, like Fig. 15-18: 3-D, and the side view in the bending plane."""
+def plot_pose(design: EndEffectorDesign, pose: PoseResult, path: str | Path,
+              paper_deflection_mm: float | None = None, paper_source: str = "") -> Path:
+    """Two views of one pose, like Fig. 15-18: 3-D, and the side view in the bending plane.
+
+    ``paper_deflection_mm`` (the paper's stated tip deflection, e.g. Table 1's
+    20.4 mm for Fig. 15) is drawn on the side view as the arc of tips that far
+    from the un-actuated tip, so the model's tip can be read against it.
+    """
     plt, fig = _figure(11, 5)
     back = pose.backbone * 1e3
     musc = pose.muscles * 1e3
@@ -57,11 +63,21 @@ def plot_pose(design: EndEffectorDesign, pose: PoseResult, path: str | Path) -> 
     ax2.plot(back[:, :2] @ e, back[:, 2], color="k", lw=2.5, marker="o", ms=3)
     for j, name in enumerate(MUSCLE_NAMES):
         ax2.plot(musc[j, :, :2] @ e, musc[j, :, 2], color=_COLOURS[name], lw=1.2)
+    title = f"side view: tip deflection {pose.deflection * 1e3:.1f} mm"
+    if paper_deflection_mm is not None:
+        rest = s_back[-1, 2]
+        ang = np.linspace(-0.5 * np.pi, 0.1 * np.pi, 60)
+        ax2.plot(paper_deflection_mm * np.cos(ang), rest + paper_deflection_mm * np.sin(ang),
+                 color="tab:purple", ls=":", lw=1.5,
+                 label=f"paper: {paper_deflection_mm:g} mm from the rest tip"
+                       + (f" ({paper_source})" if paper_source else ""))
+        ax2.legend(loc="lower left", fontsize=7, framealpha=0.8)
+        title += f" (paper {paper_deflection_mm:g} mm)"
     ax2.set_aspect("equal")
     ax2.set_xlabel("in the bending plane, toward the tip (mm)")
     ax2.set_ylabel("z (mm)")
     ax2.grid(alpha=0.3)
-    ax2.set_title(f"side view: tip deflection {pose.deflection * 1e3:.1f} mm")
+    ax2.set_title(title)
     fig.suptitle(f"softcath fk ({pose.method}, {pose.segments} segments)")
     fig.tight_layout(rect=(0, 0.06, 1, 1))
     return save_figure(fig, path)

@@ -323,12 +323,16 @@ def _poses_section(design, contraction, out: Path) -> Section:
     )
     figures, comps, rows = [], [], []
     poses = {}
+    # The paper states a tip deflection for Fig. 15 only (Table 1's converged 20.4 mm);
+    # for Fig. 16-18 it gives the error against its measurement (about 1 mm), no value.
+    stated = {"fig15": (PAPER["table1.final.deflection"].value, "Table 1")}
     for key, caption, pr in cases:
         pose = solve_pose(design, list(pr), contraction=contraction)
         poses[key] = pose
         path = out / f"{key}_pose.png"
-        plot_pose(design, pose, path)
-        figures.append((path, caption))
+        plot_pose(design, pose, path, *stated.get(key, (None, "")))
+        figures.append((path, caption + ("" if key in stated else
+                                         "; the paper states no tip deflection for it")))
         tip = pose.tip * 1e3
         ang = float(pose.bending_plane_angle_to_j)
         rows.append((caption.split(":")[0], " ".join(f"{v:.0f}" for v in np.asarray(pr) / 1e3),

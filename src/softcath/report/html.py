@@ -25,7 +25,9 @@ th, td { border: 1px solid #ccc; padding: .25em .5em; text-align: right; }
 th { background: #f3f3f3; } td.l, th.l { text-align: left; }
 tr.far td.d { color: #a40000; font-weight: 600; }
 figure { margin: 1em 0; } figure img { max-width: 100%; border: 1px solid #ddd; }
+.figs { display: grid; grid-template-columns: repeat(auto-fit, minmax(480px, 1fr)); gap: 0 1em; }
 figcaption { font-size: .9em; color: #555; }
+details { margin: .6em 0; } summary { cursor: pointer; color: #225; font-size: .9em; }
 .note { color: #666; font-size: .85em; }
 """
 
@@ -62,13 +64,22 @@ def _comparison_table(comps) -> str:
     return "\n".join(rows)
 
 
-def _plain_table(caption: str, header, rows) -> str:
+#: Tables longer than this are folded (``<details>``): the per-point tables made the
+#: page some 16,000 px long, while the comparisons and figures are what one reads first.
+FOLD_ROWS = 6
+
+
+def _plain_table(caption: str, header, rows, fold: bool | None = None) -> str:
     out = [f"<table><caption>{_e(caption)}</caption><tr>"
            + "".join(f"<th>{_e(h)}</th>" for h in header) + "</tr>"]
     for r in rows:
         out.append("<tr>" + "".join(f"<td>{_e(v)}</td>" for v in r) + "</tr>")
     out.append("</table>")
-    return "\n".join(out)
+    table = "\n".join(out)
+    if fold if fold is not None else len(rows) > FOLD_ROWS:
+        return (f"<details><summary>{_e(caption)} ({len(rows)} rows)</summary>\n{table}"
+                "\n</details>")
+    return table
 
 
 def render_html(rep) -> str:
@@ -97,9 +108,12 @@ def render_html(rep) -> str:
     for s in rep.sections:
         parts.append(f"<h2 id='{_e(s.key)}'>{_e(s.title)}</h2><p>{_e(s.intro)}</p>")
         parts.append(_comparison_table(s.comparisons))
-        for path, caption in s.figures:
-            parts.append(f"<figure><img src='{_e(Path(path).name)}' alt='{_e(caption)}'>"
-                         f"<figcaption>{_e(caption)}</figcaption></figure>")
+        # Two figures a row (each opens full size on a click): one a row made the page
+        # as long as all its figures.
+        parts.append("<div class='figs'>" + "".join(
+            f"<figure><a href='{_e(Path(path).name)}'><img src='{_e(Path(path).name)}' "
+            f"alt='{_e(caption)}'></a><figcaption>{_e(caption)}</figcaption></figure>"
+            for path, caption in s.figures) + "</div>")
         for caption, header, rows in s.tables:
             parts.append(_plain_table(caption, header, rows))
     parts.append("<h2 id='timing'>Solve times</h2><p>The paper's times are on an Intel Pentium "
@@ -128,7 +142,7 @@ def render_html(rep) -> str:
         parts.append(_plain_table(f"[{section}]", ("key", "value"),
                                   [(k, v if not isinstance(v, list) else
                                     ", ".join(f"{x:g}" for x in v))
-                                   for k, v in values.items()]))
+                                   for k, v in values.items()], fold=True))
     parts.append("</body></html>")
     return "\n".join(parts)
 
