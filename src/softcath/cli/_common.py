@@ -17,8 +17,7 @@ from ..errors import BackendError, ConvergenceError, InputError, SoftcathError
 
 __all__ = ["ArgumentParser", "Output", "add_command", "load_design_arg", "add_model_arg",
            "to_jsonable", "run_handler", "format_table", "format_columns", "parse_named_values",
-           "plot_file",
-           "PLOT_SUFFIXES"]
+           "plot_file", "PLOT_SUFFIXES"]
 
 #: Picture formats ``--plot`` writes (matplotlib picks the format from the suffix).
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
