@@ -20,7 +20,7 @@ import re
 
 import pytest
 
-from softcath.extras import MissingExtraError, extra_for_module
+from softcath.extras import EXTRAS, extra_for_module, missing_modules
 
 _NO_SKIP = os.environ.get("SOFTCATH_NO_SKIP", "") not in ("", "0")
 
@@ -34,14 +34,21 @@ def _fail_skip(report) -> None:
 
 
 def _missing_extra(text: str) -> str | None:
-    """The skip reason if ``text`` (an error report) is a missing optional extra, else None."""
-    m = re.search(r"MissingExtraError: (.+)", text)
-    if m:
-        return m.group(1).strip()
+    """The skip reason if ``text`` (a failure's report) is a missing optional extra, else None.
+
+    Three forms: the library's MissingExtraError, a ModuleNotFoundError of a module an
+    extra provides, and the command line's one line naming the extra to install (a
+    command run by the test). Each counts only if that extra really is missing here.
+    """
     m = re.search(r"ModuleNotFoundError: No module named '([\w.]+)'", text)
-    extra = extra_for_module(m.group(1)) if m else None
-    if extra:
-        return f"needs the {extra} extra ({m.group(1)} missing): pip install 'softcath[{extra}]'"
+    if m:
+        what, extra = m.group(1), extra_for_module(m.group(1))
+    else:
+        m = re.search(r"needs the optional packages? ([^\n;]*);[^\n]*?"
+                      r"pip install 'softcath\[(\w+)\]'", text)
+        what, extra = (m.group(1), m.group(2)) if m else ("", None)
+    if extra in EXTRAS and missing_modules(extra):
+        return f"needs the {extra} extra ({what} missing): pip install 'softcath[{extra}]'"
     return None
 
 
@@ -57,9 +64,7 @@ def _skip_missing_extra(report, path: str) -> None:
 def pytest_runtest_makereport(item, call):
     outcome = yield
     report = outcome.get_result()
-    if call.excinfo is not None and call.excinfo.errisinstance((MissingExtraError,
-                                                                ModuleNotFoundError)):
-        _skip_missing_extra(report, str(item.path))
+    _skip_missing_extra(report, str(item.path))
     _fail_skip(report)
 
 
