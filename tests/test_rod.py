@@ -186,12 +186,12 @@ def test_blocked_tip_force_holds_the_tip_on_the_axis():
     assert np.hypot(*res.blocked.catheter_tip[:2]) < 1e-6
     # the force acts against the bend, in the muscle's plane
     phi = D.muscle_angles[0]
-    assert_allclose(res.blocked_force[:2] / res.blocked_force_n,
+    assert_allclose(res.blocked_force_vector_n[:2] / res.blocked_force_n,
                     [-math.cos(phi), -math.sin(phi)], atol=1e-9)
     # section 5.3 measured 0.2 N; the ideal braid at a = 3.2 mm gives about that
     assert 0.1 < res.blocked_force_n < 0.4
     # the stiffness is the free tip's response to a small force
-    small = solve_rod(D, [827 * KPA, 0, 0], tip_force_n=1e-3 * res.blocked_force
+    small = solve_rod(D, [827 * KPA, 0, 0], tip_force_n=1e-3 * res.blocked_force_vector_n
                       / res.blocked_force_n)
     moved = np.linalg.norm(small.catheter_tip[:2] - res.free.catheter_tip[:2])
     assert 1e-3 / moved == pytest.approx(res.stiffness_n_per_m, rel=0.02)

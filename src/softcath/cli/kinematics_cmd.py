@@ -188,7 +188,7 @@ def _tip_force(args: argparse.Namespace) -> Output:
         "pressures_kpa": dict(zip(MUSCLE_NAMES, p_kpa, strict=True)),
         "mpam_model": args.mpam_model or design.muscle.law,
         "blocked_tip_force_n": res.blocked_force_n,
-        "blocked_tip_force_vector_n": res.blocked_force.tolist(),
+        "blocked_tip_force_vector_n": res.blocked_force_vector_n.tolist(),
         "tip_stiffness_n_per_mm": res.stiffness_n_per_m / _MM,
         "free_catheter_tip_mm": _mm(res.free.catheter_tip),
         "free_tip_mm": _mm(res.free.tip),

@@ -27,10 +27,10 @@ __all__ = ["TipForce", "blocked_tip_force", "tip_stiffness"]
 class TipForce:
     """The blocked lateral tip force and the free tip's stiffness for one pressure triple."""
 
-    pressures: np.ndarray          #: (3,) Pa
+    pressures_pa: np.ndarray       #: (3,) Pa
     free: PoseResult               #: the pose without a tip force
     blocked: PoseResult            #: the pose with the blocking force
-    blocked_force: np.ndarray      #: (3,) N on the catheter tip, holding it on the axis
+    blocked_force_vector_n: np.ndarray  #: (3,) N on the catheter tip, holding it on the axis
     blocked_force_n: float         #: its magnitude (N)
     stiffness_n_per_m: float       #: lateral stiffness of the free tip (N/m)
     converged: bool
@@ -104,7 +104,7 @@ def blocked_tip_force(design: EndEffectorDesign, pressures_pa, *,
         else:
             hi, d_hi = f, d
     conv = conv and bool(best.converged) and abs(_lateral(best, direction)) <= tolerance_m
-    return TipForce(pressures=p, free=free, blocked=best, blocked_force=push * f,
+    return TipForce(pressures_pa=p, free=free, blocked=best, blocked_force_vector_n=push * f,
                     blocked_force_n=float(f), stiffness_n_per_m=float(stiffness),
                     converged=conv)
 
