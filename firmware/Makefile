@@ -79,4 +79,4 @@ flash: $(BUILD)/softcath.hex
 	$(AVRDUDE) -p m2560 -c wiring -P $(PORT) -b 115200 -D -U flash:w:$<:i
 
 clean:
-	rm -rf $(BUILD)
+	rm -rf $(BUILD) build-*

@@ -112,3 +112,96 @@ def test_the_fallback_rate_is_set_on_both_sides():
         assert backend.info.baud == FALLBACK_BAUD
         # datasheet: baud = f / (8 (UBRR + 1)) with U2X; UBRR 16 -> 117 647 (+2.1 %)
         assert backend.last_state.uart_baud == round(16e6 / (8 * 17))
+
+
+def _ride_out_a_reset(backend, cause: str, max_s: float = 8.0):
+    """Reset the chip while the host streams 300 kPa for R every 10 ms, as a control loop
+    would; return (bytes the host wrote while the chip ran its bootloader, seconds until
+    the firmware's telemetry came back)."""
+    from softcath.hardware.flash import BOOTLOADER_ADDRESS
+
+    backend.reset()
+    backend.set_pressures([300e3, 0, 0])
+    backend.advance(0.3)
+    assert backend.plant.muscle_pa[0] > 250e3
+    t0 = backend.time_s
+    before = backend.link.latest
+    backend.reset_chip(cause)
+    in_boot_bytes, back_s = 0, None
+    while backend.time_s - t0 < max_s:
+        tx = backend.link.tx_bytes
+        backend.set_pressures([300e3, 0, 0])
+        backend.advance(0.01)
+        if backend.last_state.pc >= BOOTLOADER_ADDRESS:
+            in_boot_bytes += backend.link.tx_bytes - tx
+        if backend.device_reset_pending and backend.link.latest is not before:
+            back_s = backend.time_s - t0
+            break
+    return in_boot_bytes, back_s
+
+
+@needs_tools
+@pytest.mark.parametrize("cause", ["brownout", "external"])
+def test_a_reset_mid_session_holds_everything_vented_until_the_operator_resets(flashed, cause):
+    _, backend = flashed
+    backend.auto_heartbeat = True
+    in_boot, back_s = _ride_out_a_reset(backend, cause)
+    assert back_s is not None, "the firmware never came back"
+    # the host went silent QUIET_S (50 ms) after the last telemetry frame, which
+    # came up to one telemetry period (10 ms) before the reset: at most the
+    # set-point frames of those 60 ms, 7 of 13 bytes at one per 10 ms, reached
+    # the bootloader (which then takes its time-out before starting the firmware)
+    assert in_boot <= 7 * 13
+    # the firmware is back; the host holds it vented while the loop still asks
+    # for 300 kPa, and says why
+    for _ in range(30):
+        sent = backend.set_pressures([300e3, 0, 0])
+        backend.advance(0.01)
+    assert list(sent) == [0.0, 0.0, 0.0]
+    state = backend.read()
+    assert "device_reset" in state.faults
+    assert list(state.setpoints_pa) == [0.0, 0.0, 0.0]
+    assert backend.plant.muscle_pa.max() < 20e3
+    # the operator resets: set-points pass again
+    backend.reset()
+    backend.set_pressures([300e3, 0, 0])
+    backend.advance(0.3)
+    assert "device_reset" not in backend.read().faults
+    assert backend.plant.muscle_pa[0] > 250e3
+    backend.set_pressures([0, 0, 0])
+    backend.advance(0.1)
+
+
+@needs_tools
+def test_opening_the_port_resets_the_board_and_the_host_waits_for_the_hello(tmp_path):
+    """The serial back-end against a paced simulated Mega that resets when its port is
+    opened (DTR): the host sends nothing into the bootloader and connects on the hello."""
+    from softcath.hardware.flash import (
+        SimulatedMega,
+        find_bootloader,
+        firmware_hex,
+        read_intel_hex,
+    )
+    from softcath.hardware.linked import SerialBackend
+
+    # the flash as the bootloader writes it (the first test checks the two agree)
+    image = bytearray(b"\xff" * 256 * 1024)
+    for data in (read_intel_hex(firmware_hex()), read_intel_hex(find_bootloader())):
+        for addr, byte in data.items():
+            image[addr] = byte
+    path = tmp_path / "flash.bin"
+    path.write_bytes(bytes(image))
+    board = SimulatedMega(flash_in=str(path))
+    try:
+        resets_before = board.resets
+        # a loaded machine may run the simulation slower than real time: wait long
+        backend = SerialBackend(PAPER_PROTOTYPE, board.pty, boot_wait_s=20.0)
+        try:
+            assert board.resets > resets_before  # the open reset the chip
+            assert backend.announced  # connected on the firmware's own hello
+            assert backend.info.proto_version >= 2
+        finally:
+            backend.close()
+    finally:
+        board.close()
+        board.cleanup()

@@ -451,7 +451,7 @@ size_t fw_telemetry(fw_t *fw, uint8_t *out, size_t cap)
 
 size_t fw_telemetry_if_due(fw_t *fw, uint8_t *out, size_t cap)
 {
-    /* Until a host speaks: no telemetry, only INFO every FW_ANNOUNCE_MS
+    /* Until a host speaks: no telemetry, only MSG_BOOT every FW_ANNOUNCE_MS
      * (from the first tick), so that a host that opened the port -- and so
      * reset the board into its bootloader -- learns that the firmware runs
      * without sending a byte to the bootloader, and a host that opened the
@@ -461,7 +461,7 @@ size_t fw_telemetry_if_due(fw_t *fw, uint8_t *out, size_t cap)
             return 0;
         uint8_t info[LEN_INFO];
         info_payload(fw, info);
-        return proto_build(MSG_INFO, fw->tx_seq++, info, LEN_INFO, out, cap);
+        return proto_build(MSG_BOOT, fw->tx_seq++, info, LEN_INFO, out, cap);
     }
     if (fw->telemetry_period_ms == 0)
         return 0;

@@ -28,7 +28,7 @@
  * each side; refuse to build a rate further off than 2.5 % */
 _Static_assert((FW_BAUD_ACTUAL > FW_BAUD ? FW_BAUD_ACTUAL - FW_BAUD : FW_BAUD - FW_BAUD_ACTUAL)
                * 1000UL <= 25UL * FW_BAUD, "FW_BAUD is not reachable within 2.5 % at 16 MHz");
-/* Until a host speaks, INFO is announced this often (ms): it tells a host
+/* Until a host speaks, MSG_BOOT (INFO's payload) is announced this often (ms): it tells a host
  * that just opened the port (and reset the board) that the firmware, not the
  * bootloader, is running, and a host needs to send nothing before it. */
 #define FW_ANNOUNCE_MS 100

@@ -51,6 +51,8 @@
 #define MSG_ACK        0x82 /* u8 host_seq, u8 acked_type, u8 result, then for
                                MSG_SETPOINT the accepted u16 sp_dkpa[3]        */
 #define MSG_INFO       0x83
+#define MSG_BOOT       0x84 /* INFO's payload, unasked: the firmware has just booted
+                               (every 100 ms until a host speaks)             */
 
 /* Payload lengths. */
 #define LEN_SETPOINT   6

@@ -226,8 +226,8 @@ static void test_safety(void)
     CHECK(fw.bleed[0] == 1000 && fw.fill[0] == 0, "vented before the host speaks");
     /* before a host speaks: INFO announced at tick 1 and every FW_ANNOUNCE_MS, nothing else */
     size_t a = fw_telemetry_if_due(&fw, reply, sizeof reply);
-    CHECK(a > 0 && decode(reply, a, raw) == LEN_INFO + 2 && raw[0] == MSG_INFO,
-          "INFO announced at the first tick");
+    CHECK(a > 0 && decode(reply, a, raw) == LEN_INFO + 2 && raw[0] == MSG_BOOT,
+          "the boot hello announced at the first tick");
     fw_tick(&fw, adc);
     CHECK(fw_telemetry_if_due(&fw, reply, sizeof reply) == 0, "no telemetry before the host speaks");
     for (int k = 2; k < FW_ANNOUNCE_MS; k++)

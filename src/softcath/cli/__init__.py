@@ -29,6 +29,7 @@ COMMAND_MODULES = [
     "softcath.cli.servo_cmd",
     "softcath.cli.hil_cmd",
     "softcath.cli.firmware_cmd",
+    "softcath.cli.doctor_cmd",
     "softcath.cli.app_cmd",
     "softcath.cli.vision_cmd",
     "softcath.cli.research_cmd",

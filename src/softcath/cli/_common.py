@@ -275,4 +275,4 @@ def run_handler(args: argparse.Namespace) -> int:
         sys.stdout.write(json.dumps(to_jsonable(out.data), allow_nan=False) + "\n")
     elif out.text:
         sys.stdout.write(out.text.rstrip("\n") + "\n")
-    return 0
+    return getattr(out, "exit_status", 0)  # a check that reports failures (doctor) sets 1

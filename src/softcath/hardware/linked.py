@@ -52,6 +52,9 @@ ESTOP_RESEND_S = 0.02
 #: :meth:`LinkedBackend.estop` waits this long for the firmware to confirm, s;
 #: then it returns and the assertion goes on (``estop_unconfirmed`` in the faults).
 ESTOP_WAIT_S = 0.3
+#: No frame from the device for this long and it counts as quiet (rebooting,
+#: maybe in its bootloader): five telemetry periods.
+QUIET_S = 0.05
 #: How often the keeper thread checks an asserted E-stop, s.
 _KEEP_PERIOD_S = 0.005
 #: Heartbeat period while nothing is pressurised, s (the firmware's timeout is 240 ms).
@@ -70,6 +73,7 @@ class LinkedBackend(PressureBackend):
         self._pump = pump
         self._sent = np.zeros(3)
         self.info: P.Info | None = None
+        self._resets_acked = link.device_resets
         self._vent_wanted = False
         self._estop_sent_at = -math.inf
         self._idle_beat_at = -math.inf
@@ -87,7 +91,7 @@ class LinkedBackend(PressureBackend):
 
         Opening a Mega's port resets it into its bootloader, which stays as
         long as bytes keep coming (each restarts its timeout) and would take
-        a frame for a command. The firmware announces INFO every 100 ms
+        a frame for a command. The firmware announces itself (MSG_BOOT) every 100 ms
         until a host speaks, so the host listens first, for up to
         ``boot_wait_s``; a firmware that heard a host before (no reset on
         open) does not announce, and then HELLO asks. Either way HELLO
@@ -127,6 +131,24 @@ class LinkedBackend(PressureBackend):
         """The clock E-stop resends are timed on (simulated time in lockstep)."""
         return time.monotonic()
 
+    def _last_heard(self) -> float:
+        """When the device last sent a frame, on the :meth:`_now` clock."""
+        return self.link.last_frame_at
+
+    def device_quiet(self) -> bool:
+        """No frame from the device for ``QUIET_S`` (telemetry comes every 10 ms).
+
+        Then it may be rebooting through its bootloader, which every byte
+        keeps running: no set-point or heartbeat is sent until the firmware
+        speaks again (an asserted E-stop still is).
+        """
+        return self._now() - self._last_heard() > QUIET_S
+
+    @property
+    def device_reset_pending(self) -> bool:
+        """The board rebooted (watchdog, brown-out, a reset) since the operator's last reset."""
+        return self.link.device_resets != self._resets_acked
+
     def vent_confirmed(self) -> bool:
         """The firmware's fresh telemetry says: E-stop latched, every valve venting."""
         t = self.link.latest
@@ -135,6 +157,8 @@ class LinkedBackend(PressureBackend):
 
     def _assert_vent(self) -> None:
         """While an E-stop is wanted and unconfirmed, (re)send it, at most every ESTOP_RESEND_S."""
+        # resent to a quiet board too: a dead receive line must not cancel an
+        # E-stop (a rebooting board then stays in its bootloader, vented)
         if not self._vent_wanted or self.vent_confirmed():
             return
         now = self._now()
@@ -160,7 +184,7 @@ class LinkedBackend(PressureBackend):
         # nothing before the device has spoken on this port: it may be the
         # bootloader, which every byte keeps from starting the firmware
         if self._vent_wanted or np.any(self._sent) or not self.link.is_open \
-                or not self.link.heard:
+                or not self.link.heard or self.device_quiet():
             return
         now = self._now()
         if now - self._idle_beat_at >= IDLE_HEARTBEAT_S:
@@ -176,8 +200,12 @@ class LinkedBackend(PressureBackend):
         While an E-stop is asserted nothing is sent (zeros are returned).
         """
         sent = clamp_setpoints(self.design, pressures_pa)
-        if self._vent_wanted:
+        if self._vent_wanted or self.device_quiet():
             return np.zeros(3)
+        if self.device_reset_pending:
+            # the board rebooted: hold every muscle vented (zeros keep its
+            # watchdog fed) until the operator resets
+            sent = np.zeros(3)
         self.link.send(P.MSG_SETPOINT_STREAM, P.encode_setpoints(sent))
         self._sent = sent
         return sent.copy()
@@ -187,6 +215,8 @@ class LinkedBackend(PressureBackend):
         t = self.link.latest
         pending = ("estop_unconfirmed",) if self._vent_wanted and not self.vent_confirmed() \
             else ()
+        if self.device_reset_pending:
+            pending += ("device_reset",)
         if t is None:
             return BackendState(time_s=0.0, setpoints_pa=np.full(3, np.nan),
                                 measured_pa=np.full(3, np.nan), link_ok=False, faults=pending)
@@ -233,12 +263,15 @@ class LinkedBackend(PressureBackend):
             if ack.result != P.ACK_OK:
                 raise BackendError(f"reset answered {ack.result_name}")
             self._sent = np.zeros(3)
+            self._resets_acked = self.link.device_resets
             return
         raise BackendError(f"the firmware did not acknowledge the reset: {last}")
 
     def heartbeat(self) -> None:
-        """The control loop's tick is alive: feeds the firmware's watchdog."""
-        self.link.heartbeat()
+        """The control loop's tick is alive: feeds the firmware's watchdog (not a quiet device's
+        bootloader)."""
+        if not self.device_quiet():
+            self.link.heartbeat()
 
     # -- beyond the interface
     def stick(self) -> tuple[int, int] | None:

@@ -254,12 +254,31 @@ class PlantFaults:
     bleed_limit: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     """Largest opening (0-1) a bleed valve reaches, e.g. a clogged silencer."""
     sensor_volts: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
-    """Voltage a broken transducer reads (0 V: open wire with a pull-down)."""
+    """Voltage a broken transducer reads (0 V: unplugged, or an open wire with a pull-down)."""
+    fill_route: np.ndarray = field(default_factory=lambda: np.arange(3))
+    """Wiring of the fill valves: the output for muscle k drives the fill valve of
+    line ``fill_route[k]`` (identity when wired right; [1, 0, 2] swaps R and G)."""
+    bleed_route: np.ndarray = field(default_factory=lambda: np.arange(3))
+    """The same for the bleed valves."""
+    leak: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    """Sonic conductance of a leak from each line to the atmosphere, m^3/(s Pa)
+    (a split MPAM, a loose fitting); in parallel with the bleed valve."""
 
     def clear(self) -> None:
         self.fill_stuck[:] = np.nan
         self.bleed_limit[:] = np.nan
         self.sensor_volts[:] = np.nan
+        self.fill_route[:] = np.arange(3)
+        self.bleed_route[:] = np.arange(3)
+        self.leak[:] = 0.0
+
+    def swap_fill(self, a: int, b: int) -> None:
+        """Swap the fill-valve wires of muscles ``a`` and ``b``."""
+        self.fill_route[[a, b]] = self.fill_route[[b, a]]
+
+    def swap_bleed(self, a: int, b: int) -> None:
+        """Swap the bleed-valve wires of muscles ``a`` and ``b``."""
+        self.bleed_route[[a, b]] = self.bleed_route[[b, a]]
 
 
 @dataclass(frozen=True)
@@ -361,6 +380,15 @@ class PneumaticPlant:
             raise InputError("valve duties must be finite fractions in [0, 1]")
         if not (math.isfinite(dt) and dt > 0):
             raise InputError(f"dt = {dt} s must be > 0")
+        # wiring: what the output for muscle k commands reaches line route[k]
+        routed = self.faults.fill_route, self.faults.bleed_route
+        identity = np.arange(3)
+        if not (np.array_equal(routed[0], identity) and np.array_equal(routed[1], identity)):
+            f, b = np.empty(3), np.empty(3)
+            f[routed[0]] = fill
+            b[routed[1]] = bleed
+            fill, bleed = f, b
+        leak = self.faults.leak
         n = max(1, math.ceil(dt * 1e3 * self.substeps_per_ms - 1e-9))
         h = dt / n
         # valve openings: exact first-order response to a held duty
@@ -382,7 +410,7 @@ class PneumaticPlant:
                 b_open = np.where(limited, np.minimum(b_open, self.faults.bleed_limit), b_open)
             c[:3] = series_conductance(p.flow_control_conductance,
                                        self._opening_to_conductance(f_open, p.fill_conductance))
-            c[3:] = self._opening_to_conductance(b_open, p.bleed_conductance)
+            c[3:] = self._opening_to_conductance(b_open, p.bleed_conductance) + leak
             comp = self._compressor_flow(res)
             dr, dl = self._rates(res, line, c, comp)
             res_mid = res + 0.5 * h * dr

@@ -31,6 +31,7 @@ __all__ = [
     "PROTO_VERSION", "MAX_FRAME", "MAX_PAYLOAD", "MAX_ENCODED",
     "MSG_SETPOINT", "MSG_GAINS", "MSG_HEARTBEAT", "MSG_ESTOP", "MSG_RESET", "MSG_CONFIG",
     "MSG_HELLO", "MSG_SETPOINT_STREAM", "MSG_TELEMETRY", "MSG_ACK", "MSG_INFO",
+    "MSG_BOOT",
     "ACK_OK", "ACK_CLAMPED", "ACK_REFUSED", "ACK_BAD_PAYLOAD", "ACK_UNKNOWN", "ACK_NAMES",
     "STATUS_BITS", "GAIN_LIMITS_WIRE", "TELEMETRY_FIELDS", "INFO_FIELDS", "field_offsets",
     "crc16", "crc16_reference", "cobs_encode", "cobs_decode", "build_frame",
@@ -57,6 +58,7 @@ MSG_SETPOINT_STREAM = 0x08  #: as MSG_SETPOINT, without an ACK (streaming hosts)
 MSG_TELEMETRY = 0x81
 MSG_ACK = 0x82
 MSG_INFO = 0x83
+MSG_BOOT = 0x84
 
 LEN_SETPOINT = 6
 LEN_GAINS = 15
@@ -466,7 +468,8 @@ class Ack:
 
 @dataclass(frozen=True)
 class Info:
-    """The device's description of itself (answer to MSG_HELLO)."""
+    """The device's description of itself: the answer to MSG_HELLO, or with ``boot`` its
+    announcement after a boot (MSG_BOOT, sent until a host speaks)."""
 
     proto_version: int
     fw_version: int
@@ -476,11 +479,12 @@ class Info:
     tick_hz: int
     telemetry_period_ms: int
     baud: int
+    boot: bool = False
 
     @classmethod
-    def unpack(cls, payload: bytes) -> Info:
+    def unpack(cls, payload: bytes, boot: bool = False) -> Info:
         v = _INFO.unpack(payload)
-        return cls(v[0], v[1], v[2] * DKPA, v[3] * DKPA, v[4], v[5], v[6], v[7] * 100)
+        return cls(v[0], v[1], v[2] * DKPA, v[3] * DKPA, v[4], v[5], v[6], v[7] * 100, boot)
 
 
 def decode_message(frame: Frame) -> Telemetry | Ack | Info | None:
@@ -489,6 +493,6 @@ def decode_message(frame: Frame) -> Telemetry | Ack | Info | None:
         return Telemetry.unpack(frame.seq, frame.payload)
     if frame.type == MSG_ACK and len(frame.payload) in (LEN_ACK, LEN_ACK_SETPOINT):
         return Ack.unpack(frame.seq, frame.payload)
-    if frame.type == MSG_INFO and len(frame.payload) == LEN_INFO:
-        return Info.unpack(frame.payload)
+    if frame.type in (MSG_INFO, MSG_BOOT) and len(frame.payload) == LEN_INFO:
+        return Info.unpack(frame.payload, boot=frame.type == MSG_BOOT)
     return None

@@ -80,6 +80,9 @@ class SerialLink:
         self.rx_unknown = self.reconnects = self.telemetry_frames = self.telemetry_gaps = 0
         self._last_tel_seq: int | None = None
         self.last_error: str | None = None
+        #: reboots of the device noticed (its tick counter restarting, its boot hello)
+        self.device_resets = 0
+        self.last_frame_at = 0.0  # monotonic time of the last valid frame
         self._open_port()
         self._reader = threading.Thread(target=self._read_loop, name=f"serial-rx {port}",
                                         daemon=True)
@@ -169,6 +172,7 @@ class SerialLink:
     def _dispatch(self, frames: list[P.Frame]) -> None:
         if frames:
             self.heard = True
+            self.last_frame_at = time.monotonic()
         for frame in frames:
             msg = P.decode_message(frame)
             if isinstance(msg, P.Telemetry):
@@ -176,6 +180,8 @@ class SerialLink:
                     self.telemetry_gaps += 1  # a frame lost or another reply in between
                 self._last_tel_seq = frame.seq
                 self.telemetry_frames += 1
+                if self.latest is not None and msg.tick_ms < self.latest.tick_ms:
+                    self.device_resets += 1  # its clock started again: it rebooted
                 with self._cond:
                     self.latest = msg
                     self.latest_at = time.monotonic()
@@ -192,6 +198,9 @@ class SerialLink:
                     self._replies[msg.host_seq] = msg
                     self._cond.notify_all()
             elif isinstance(msg, P.Info):
+                # the boot hello once a session ran: the board rebooted
+                if msg.boot and self.latest is not None:
+                    self.device_resets += 1
                 self._last_tel_seq = frame.seq
                 with self._cond:
                     self._info = msg

@@ -35,7 +35,7 @@ import numpy as np
 from ..design import EndEffectorDesign
 from ..errors import BackendError, InputError
 from .firmware import artifact, ensure_built
-from .linked import LinkedBackend
+from .linked import QUIET_S, LinkedBackend
 from .plant import PneumaticPlant
 from .serial_link import SerialLink
 
@@ -222,6 +222,7 @@ class SimavrBackend(LinkedBackend):
         self._tx_seen = 0
         self._pending_mv = None
         self._pending_flags = 0
+        self._chip_tx_at = 0.0
         self._cycles_per_period = self.harness.frequency * self.harness.period_s
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -295,6 +296,8 @@ class SimavrBackend(LinkedBackend):
             self._pending_flags = 0
         st = self.harness.receive()
         dt = self.harness.period_s
+        if self.last_state is None or st.uart_tx_total != self.last_state.uart_tx_total:
+            self._chip_tx_at = self.time_s + dt
         self.plant.step(st.fill, st.bleed, dt)
         self.time_s += dt
         self.awake_cycles += st.awake_cycles
@@ -306,7 +309,7 @@ class SimavrBackend(LinkedBackend):
             self.trace.bleed.extend(st.bleed.tolist())
         # no heartbeat before the device has spoken: it may be the bootloader
         if self.lockstep and self.auto_heartbeat and self.time_s >= self._next_hb - 1e-9 \
-                and self.link.heard:
+                and self.link.heard and not self.device_quiet():
             self.link.heartbeat()
             self._next_hb = self.time_s + self.heartbeat_s
         if self.lockstep:
@@ -326,6 +329,11 @@ class SimavrBackend(LinkedBackend):
 
     def _now(self) -> float:
         return self.time_s if self.lockstep else super()._now()
+
+    def device_quiet(self) -> bool:
+        """On the simulated clock, lockstep or paced: a paced simulation that falls behind
+        the wall clock on a busy machine is not a quiet device."""
+        return self.time_s - self._chip_tx_at > QUIET_S
 
     def _pump_one(self) -> None:
         self.advance(self.harness.period_s)
