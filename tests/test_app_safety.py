@@ -340,6 +340,25 @@ def test_a_killed_server_leaves_the_device_vented(tmp_path):
     assert t.estop[-1], "the last recorded step is not vented"
 
 
+def test_a_dead_control_process_is_shown_not_hidden():
+    proc, url = _start_teleop()
+    try:
+        child = httpx.get(url + "api/stats").json()["session"]["control_process"]["pid"]
+        os.kill(child, signal.SIGKILL)
+        # The page sees the loop gone (no fresh state), not a green link.
+        st = wait_for(lambda: (s := httpx.get(url + "api/state").json())["link"] == "lost"
+                      and s, timeout=10)
+        assert "loop_stopped" in st["flags"]
+        r = httpx.post(url + "api/estop")
+        assert r.status_code == 503 and "control process" in r.json()["detail"]
+        assert httpx.get(url + "api/stats").json()["session"]["control_process"]["alive"] \
+            is False
+    finally:
+        out, err = _stop(proc)
+    assert "Traceback" not in err, err
+    assert "control process ended" in out
+
+
 @pytest.mark.parametrize("wait_s", [0.0, 1.5])
 def test_ctrl_c_to_the_process_group_exits_quietly(wait_s):
     # A terminal's Ctrl-C goes to every process of the foreground group: the server,

@@ -517,10 +517,18 @@ class SessionProcess:
 
     def stats(self) -> dict[str, Any]:
         """The child's counters (its final ones once stopped), plus this side's."""
-        if self._final is not None or self._stopped.is_set():
-            out = dict(self._final or {})
-        else:
-            out = self._post("stats", wait=True)
+        out = None
+        if self._final is not None:
+            out = dict(self._final)
+        elif not self._stopped.is_set():
+            with contextlib.suppress(ControlProcessError):
+                out = self._post("stats", wait=True)
+        if out is None:  # the child died (or hangs) without its final figures
+            out = {"steps": None, "silence_vents": None, "recording": None, "loop": None,
+                   "stick_event_to_setpoint": {"n": 0, "p50_ms": None, "p95_ms": None,
+                                               "p99_ms": None, "max_ms": None},
+                   "error": "the control process ended without its final figures"}
         out["control_process"] = {"pid": self._proc.pid, "alive": self.alive,
+                                  "exit_code": self._proc.poll(),
                                   "commands_replaced": self._dropped}
         return out

@@ -50,7 +50,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-from ..errors import CommandRefused, InputError
+from ..errors import BackendError, CommandRefused, InputError
 from .session import Session
 
 __all__ = ["create_app", "Broadcaster", "StickCommand", "TargetCommand", "ReplayCommand",
@@ -586,6 +586,11 @@ def create_app(session: Session, *, token: str | None = None,
     @app.exception_handler(CommandRefused)
     async def _refused(request: Request, exc: CommandRefused):
         return JSONResponse(status_code=409, content={"detail": str(exc)})
+
+    @app.exception_handler(BackendError)
+    async def _backend(request: Request, exc: BackendError):
+        # The back-end or the control process failed: said plainly, not as a crash.
+        return JSONResponse(status_code=503, content={"detail": _short(str(exc), 300)})
 
     @app.middleware("http")
     async def _security_headers(request: Request, call_next):

@@ -201,6 +201,10 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
     p95 = stats["stick_event_to_setpoint"]["p95_ms"]
     if p95 is not None:
         rows.append(("stick -> set-point p95 (ms)", p95))
+    if stats.get("error"):
+        code = (stats.get("control_process") or {}).get("exit_code")
+        rows.append(("problem", f"{stats['error']} (exit status {code})"))
+        data["error"] = stats["error"]
     rec_stats = stats.get("recording")  # the control process's final counts, after close
     if rec_stats:
         rows.append(("recorded to", str(rec_stats.get("path", args.record))))
