@@ -165,8 +165,10 @@ def test_teleop_command_end_to_end(tmp_path):
     if why is not None:
         pytest.skip(f"the shipped chain needs forward kinematics: {why}")
     db = tmp_path / "live.db"
+    # The vent on silence has tests of its own; here a busy machine's slow requests must
+    # not trip it while the tip is awaited.
     proc, url = start([sys.executable, "-m", "softcath.cli", "teleop", "--port", "0",
-                       "--record", str(db)])
+                       "--record", str(db), "--silence-s", "30"])
     try:
         assert url.startswith("http://127.0.0.1:")
         wait_for(lambda: httpx.get(url + "api/state").json()["step"] >= 0, timeout=60)
