@@ -55,6 +55,7 @@ def main() -> int:
     refuses_naming("fk --plot names the plot extra", "plot",
                    "fk", "--pressure-kpa", "R=689.4", "--plot", "pose.png")
     refuses_naming("teleop names the web extra", "web", "teleop")
+    refuses_naming("reproduce names the plot extra", "plot", "reproduce", "--out", "report")
     refuses_naming("vision compare names the vision extra", "vision", "vision", "compare",
                    "--cameras", "c.json", "--left", "l.png", "--right", "r.png")
     refuses_naming("sweep to parquet names the sweep extra before work", "sweep",

@@ -86,3 +86,12 @@ def test_installed_firmware_without_toolchain_says_what_to_install(tmp_path, mon
         firmware.ensure_built()
     msg = str(info.value)
     assert str(packaged) in msg and "gcc-avr" in msg and "make -C firmware" not in msg
+
+
+def test_reproduce_without_matplotlib_refused_before_work(without, tmp_path, capsys):
+    without({"matplotlib"})
+    code = main(["reproduce", "--quick", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 2 and "softcath reproduce needs" in err and "softcath[plot]" in err
+    assert "reproduce: " not in err  # no section was started
+    assert not (tmp_path / "r").exists()

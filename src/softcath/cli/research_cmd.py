@@ -78,7 +78,7 @@ def register(sub) -> None:
 
     p = add_command(sub, "reproduce", _reproduce,
                     "rebuild the paper's figures and numbers from the model: PNG files and "
-                    "one HTML page with paper, softcath and the difference")
+                    "one HTML page with paper, softcath and the difference", needs=("plot",))
     p.add_argument("--out", metavar="DIR", required=True, help="folder for the report")
     p.add_argument("--quick", action="store_true",
                    help="coarser grids and fewer trace points (for a first look)")
