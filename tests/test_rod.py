@@ -266,3 +266,20 @@ def test_model_ik_on_the_rod():
         tip = table.tip(list(res.pressures_pa))
         # the rod's own tip at the answer is the point the IK reached (model IK <= 0.1 mm)
         assert np.hypot(tip[0] - res.reached_m[0], tip[1] - res.reached_m[1]) < 0.1e-3
+
+
+def test_stick_and_trace_take_the_rod(capsys, tmp_path):
+    from softcath.design import save_design
+
+    path = tmp_path / "d.toml"
+    save_design(D, path)
+    assert main(["stick", "--model", "rod", "--design", str(path), "--x", "200", "--y", "-100",
+                 "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["converged"] and d["error_to_reached_mm"] < 0.1
+    assert main(["trace", "circle", "--model", "rod", "--design", str(path), "--points", "8",
+                 "--json"]) == 0
+    t = json.loads(capsys.readouterr().out)
+    assert t["all_converged"] and len(t["points"]) == 8
+    # points inside what the muscles reach (>= 137 kPa once used) are met to 0.1 mm
+    assert all(p["error_mm"] < 0.1 for p in t["points"] if not p["clamped"])

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from ..errors import InputError, check_range
-from ._common import Output, add_command, format_table, load_design_arg
+from ._common import Output, add_command, add_model_arg, format_table, load_design_arg
 
 __all__ = ["register"]
 
@@ -31,6 +31,7 @@ def register(sub) -> None:
     _server_flags(p)
     p.add_argument("--record", default=None, metavar="FILE.db",
                    help="record every loop step into this SQLite file (appends a session)")
+    add_model_arg(p)
     p.add_argument("--rate-hz", type=float, default=200.0, metavar="HZ",
                    help="control-loop rate in Hz (default 200)")
     p.add_argument("--method", default="model", metavar="NAME",
@@ -173,7 +174,8 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
     session = SessionProcess(SessionSpec(design, backend=args.backend, rate_hz=args.rate_hz,
                                          method=args.method, silence_s=silence,
                                          record=args.record,
-                                         loop_kwargs={"realtime_priority": rt or None}))
+                                         loop_kwargs={"realtime_priority": rt or None,
+                                                      "model": args.model}))
     try:
         app = create_app(session, token=args.token, allowed_hosts=allowed,
                          stream_hz=stream_hz)

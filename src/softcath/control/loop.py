@@ -174,6 +174,7 @@ class ControlLoop:
         sleep: sleeps for a number of seconds on ``clock``'s time base.
         on_step: called with each :class:`StepRecord`, in the loop's thread.
         solver: the inverse kinematics to use (default: the design's, built once).
+        model: the backbone model the default solver inverts (``"paper"`` or ``"rod"``).
         dead_zone: thumb-stick dead zone radius, stick units.
         pose: ``"process"`` or ``"slack"``: where the displayed pose is computed
             (module docstring). ``"process"`` needs a picklable forward model.
@@ -196,7 +197,8 @@ class ControlLoop:
                  on_step: Callable[[StepRecord], None] | None = None,
                  solver: IKSolver | None = None, dead_zone: float = 8.0,
                  pose: str = "process", pose_rate_hz: float = 30.0,
-                 max_pose_age_s: float = 0.25, realtime_priority: int | None = None) -> None:
+                 max_pose_age_s: float = 0.25, realtime_priority: int | None = None,
+                 model: str = "paper") -> None:
         if not (is_finite_number(rate_hz) and 0 < rate_hz <= 10_000):
             raise InputError(f"rate = {rate_hz!r} Hz is out of range; allowed (0, 10000] Hz")
         check_choice("method", method, METHODS)
@@ -221,7 +223,7 @@ class ControlLoop:
         self.clock = clock
         self.sleep = sleep
         self.on_step = on_step
-        self.solver = solver if solver is not None else get_solver(design)
+        self.solver = solver if solver is not None else get_solver(design, model)
         self.stick_mapping = StickMapping(self.solver.stick_scale_m(), dead_zone)
         self._input_lock = threading.Lock()
         self._latest_lock = threading.Lock()
