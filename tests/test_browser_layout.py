@@ -58,6 +58,11 @@ def test_phone_shows_stick_and_gauges_above_the_fold(browser, server):
             assert b["y"] >= 0 and b["y"] + b["height"] <= 667, (sel, b)
             assert b["x"] >= 0 and b["x"] + b["width"] <= 375, (sel, b)
         assert box(page, "#stick")["width"] > 120  # still big enough for a thumb
+        # With the E-stop banner up too (it pushes the page down).
+        page.keyboard.press("Escape")
+        wait_for(lambda: page.locator("#banner").is_visible())
+        b = box(page, "#gauges")
+        assert b["y"] + b["height"] <= 667, b
     finally:
         ctx.close()
 
