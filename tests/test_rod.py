@@ -10,7 +10,8 @@ Reference values and where they come from:
   exact); the discretised rod, which does not assume it, must find it;
 * a small tip force on the unpressurised rod: Euler-Bernoulli cantilever of
   length L with a rigid link l, ``delta = F (L^3/3 + L^2 l + L l^2) / EI`` at
-  the link's end;
+  the link's end; a large one: the planar elastica (Euler's equation of the
+  bent rod) with that link, solved by shooting in the test;
 * the muscles' law: the ideal braid ``F = P (3 L^2 - b^2) / (4 pi N^2)``
   (Chou & Hannaford 1996, :mod:`softcath.mpam.ideal`), an energy-consistent
   law, so that tension and fibre length can be checked against it exactly.
@@ -104,6 +105,33 @@ def test_small_tip_force_is_the_euler_bernoulli_cantilever():
     assert rod.catheter_tip[0] == pytest.approx(expected, rel=2e-3)
     assert rod.tip[0] == pytest.approx(f * (L0**3 / 3 + L0**2 * ln / 2)
                                        / D.flexural_rigidity, rel=2e-3)
+
+
+@pytest.mark.parametrize("force", [0.05, 0.1, 0.2])
+def test_large_tip_force_is_the_planar_elastica(force):
+    """A lateral force on the catheter tip of the unpressurised rod, against the planar
+    elastica with a rigid link solved here by shooting (scipy): EI theta' = m,
+    m' = -F cos(theta), x' = sin(theta), z' = cos(theta), m(L) = F l cos(theta(L))."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
+
+    ei, ln = D.flexural_rigidity, D.tip_link_length
+    stiff = D.replace(axial_rigidity=1e9)      # the elastica is inextensible
+
+    def shoot(m0, tip=False):
+        sol = solve_ivp(lambda s, y: [y[3] / ei, math.sin(y[0]), math.cos(y[0]),
+                                      -force * math.cos(y[0])],
+                        [0.0, L0], [0.0, 0.0, 0.0, m0], rtol=1e-12, atol=1e-15)
+        th, x, z, m = sol.y[:, -1]
+        if tip:
+            return np.array([x + ln * math.sin(th), 0.0, z + ln * math.cos(th)])
+        return m - force * ln * math.cos(th)
+
+    m0 = brentq(shoot, 0.0, force * (L0 + ln))
+    rod = solve_rod(stiff, [0.0, 0.0, 0.0], tip_force_n=[force, 0.0, 0.0])
+    assert rod.converged
+    defl = np.linalg.norm(shoot(m0, True) - [0, 0, L0 + ln])
+    assert np.linalg.norm(rod.catheter_tip - shoot(m0, True)) < 1e-3 * defl
 
 
 def test_discretisation_converges_at_second_order():
