@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_SCHEME
 from softcath.mpam import MODELS, get_model
 from softcath.paper import condition, paper
 from softcath.plotting import pyplot, save_figure
@@ -22,7 +22,9 @@ from softcath.units import KPA, MM
 
 out_dir = Path(sys.argv[1] if len(sys.argv) > 1
                else os.environ.get("SOFTCATH_EXAMPLES_OUT", "out/examples"))
-muscle = PAPER_PROTOTYPE.muscle                 # SI: metres, pascals
+# The paper-scheme reproduction's muscle: the values with which the section 3.1
+# model gives Table 1 (the physical default, PAPER_PROTOTYPE, uses braid-energy).
+muscle = PAPER_SCHEME.muscle                 # SI: metres, pascals
 p = condition("p_100psi") * KPA                # 689.4 kPa -> Pa (Table 1's pressure)
 load = condition("load_table1")                 # 1.69 N, Table 1's first load
 
@@ -39,7 +41,7 @@ for name in MODELS:
           f"{str(state.phase):>13}{float(state.critical_pressure) / KPA:>14.1f}")
 
 # Every model takes arrays: one call gives the whole curve.
-pressures = np.linspace(0.0, PAPER_PROTOTYPE.max_pressure, 120)
+pressures = np.linspace(0.0, PAPER_SCHEME.max_pressure, 120)
 plt = pyplot()                                          # matplotlib on Agg (headless)
 fig, ax = plt.subplots(figsize=(6.5, 4.2))
 for name in MODELS:

@@ -11,12 +11,13 @@ Run:  python examples/02_forward_kinematics.py
 
 import numpy as np
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_SCHEME
 from softcath.kinematics import solve_pose
 from softcath.paper import paper
 from softcath.units import KPA, MM  # x / MM: metres in mm; x / KPA: Pa in kPa
 
-design = PAPER_PROTOTYPE
+# The paper's scheme (eq. (10), section 4) with the values that reproduce Table 1.
+design = PAPER_SCHEME
 
 # 1. Table 1: muscle R alone at 689.4 kPa (pressures are Pa, order R, G, B).
 pose = solve_pose(design, [689.4e3, 0.0, 0.0])

@@ -1,6 +1,6 @@
 """Your own design: start from the paper's prototype, change it, save it, compare workspaces.
 
-Shows ``PAPER_PROTOTYPE.replace`` / ``MuscleGeometry.replace`` (frozen SI
+Shows ``PAPER_SCHEME.replace`` / ``MuscleGeometry.replace`` (frozen SI
 dataclasses, validated again on every change), ``save_design`` and
 ``load_design`` (TOML in mm, kPa and degrees), and ``workspace`` (section 5.1:
 the tip's reach over all muscle pairs and the hexagon of Fig. 21) for the
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_SCHEME
 from softcath.design import design_to_dict, load_design, save_design
 from softcath.kinematics import workspace
 from softcath.plotting import legend_below, pyplot, save_figure
@@ -29,8 +29,8 @@ out_dir = Path(sys.argv[1] if len(sys.argv) > 1
 
 # Fields are SI: 40 mm -> 0.040 m, 30 degrees -> radians. A value out of range
 # (say a braid angle at or above the 54.7 deg locking angle) raises InputError.
-muscle = PAPER_PROTOTYPE.muscle.replace(length=40e-3, braid_angle=math.radians(30.0))
-mine = PAPER_PROTOTYPE.replace(muscle=muscle, muscle_offset=5.0e-3)
+muscle = PAPER_SCHEME.muscle.replace(length=40e-3, braid_angle=math.radians(30.0))
+mine = PAPER_SCHEME.replace(muscle=muscle, muscle_offset=5.0e-3)
 
 path = out_dir / "04_my_design.toml"
 path.parent.mkdir(parents=True, exist_ok=True)
@@ -43,7 +43,7 @@ print(f"saved {path}; read back the same: {same}")
 plt = pyplot()
 fig, ax = plt.subplots(figsize=(5.5, 5.5))
 print(f"{'design':<10}{'A_R_mm':>8}{'max_radial_mm':>15}{'max_deflection_mm':>19}  converged")
-for label, design in (("paper", PAPER_PROTOTYPE), ("mine", loaded)):
+for label, design in (("paper", PAPER_SCHEME), ("mine", loaded)):
     # 25 x 25 pressures per muscle pair (the command line's default is 58).
     ws = workspace(design, samples=25)
     print(f"{label:<10}{ws.A[0] / MM:>8.2f}{ws.max_radial / MM:>15.2f}"

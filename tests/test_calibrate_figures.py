@@ -123,3 +123,56 @@ def test_bad_figure_files(tmp_path):
                    'pressure_kpa = 758000\n')
     with pytest.raises(InputError, match="Pa or psi"):
         load_figures(bad)
+
+
+def test_shipped_examples_through_the_command(capsys):
+    import json
+
+    from softcath.cli import main
+
+    # docs/calibration.md's first command, as written: the synthetic bench set made
+    # by the braid-energy law at E = 0.8 MPa, gap = 0.02 mm (its header says so).
+    assert main(["calibrate", "--data", "bench-synthetic", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["model"] == "braid-energy" and data["fit"] == ["bladder_modulus_mpa",
+                                                                "initial_gap_mm"]
+    est = {p["name"]: p for p in data["parameters"]}
+    assert est["bladder_modulus_mpa"]["ci_low"] <= 0.8 <= est["bladder_modulus_mpa"]["ci_high"]
+    assert est["initial_gap_mm"]["ci_low"] <= 0.02 <= est["initial_gap_mm"]["ci_high"]
+    from softcath.calibrate.data import example_path
+
+    assert "KNOWN TRUTH" in example_path("bench-synthetic").read_text()
+
+
+def test_kappa_at_its_bound_is_infinite_and_said_in_n_per_mm(tmp_path):
+    # Loaded bench rows made by the section 3.1 model without frustum growth
+    # (kappa = inf): the fit of 1/kappa ends at 0 and kappa is reported as inf,
+    # the warning in N/mm like the table.
+    law = get_model("improved")
+    m = PAPER_SCHEME.muscle
+    p = np.repeat([300e3, 500e3, 689.4e3, 827e3], 3)
+    f = np.tile([0.0, 0.5, 1.0], 4)
+    c = law.contraction(m, p, f) * 1e3
+    csv = tmp_path / "loaded.csv"
+    csv.write_text("pressure_kpa,force_n,contraction_mm\n" + "\n".join(
+        f"{a / 1e3:g},{b:g},{x:.6f}" for a, b, x in zip(p, f, c, strict=True)) + "\n")
+    res = calibrate(PAPER_SCHEME, [load_data(csv)], "gap,kappa", model="improved")
+    k = res.estimate("kappa")
+    assert k.value == math.inf
+    assert any("frustum_growth_n_per_mm" in w and "N/mm" in w for w in res.warnings)
+
+
+def test_held_out_table_rows():
+    from softcath.report.heldout import held_out_table
+
+    rows = {r.key: r for r in held_out_table()}
+    fitted = [r for r in rows.values() if r.fitted]
+    assert len(fitted) == 5 and len(rows) == 12
+    # The paper's scheme takes EI from the bending test itself (section 4): 15 mm back.
+    bend = next(r for r in fitted if r.key.endswith("bending_deflection"))
+    assert bend.paper_scheme == pytest.approx(15.0, rel=1e-9)
+    # Held out, with the paper's values from softcath.paper (section 5.3: 0.2 N).
+    assert rows["ws.tip_force"].paper == 0.2 and not rows["ws.tip_force"].fitted
+    assert rows["fig18.angle"].paper == 13.3
+    for r in rows.values():
+        assert math.isfinite(r.rod) and math.isfinite(r.paper_scheme) and r.source

@@ -33,8 +33,9 @@ def test_preset_stated_values(preset):
     assert m.strand_count == 30
     assert math.degrees(m.braid_angle) == pytest.approx(36.0)
     assert m.frustum_length == pytest.approx(5e-3)
-    assert m.bladder_modulus == pytest.approx(0.35e6)
     assert m.poisson_ratio == pytest.approx(0.499)
+    if preset == "paper_scheme":  # section 3.2: E = 0.35 MPa (the physical preset fits it)
+        assert m.bladder_modulus == pytest.approx(0.35e6)
     # Section 4: muscles at 307.5, 219 and 75 degrees; 15 segments (section 4.1).
     np.testing.assert_allclose(np.degrees(d.muscle_angles), [307.5, 219.0, 75.0])
     assert d.segments == 15

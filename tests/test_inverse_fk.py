@@ -17,22 +17,22 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_SCHEME
 from softcath.inverse import SECTOR_PAIRS, get_solver
 from softcath.inverse.trajectory import default_circle, trace
 
-PMIN, PMAX = PAPER_PROTOTYPE.min_working_pressure, PAPER_PROTOTYPE.max_pressure
+PMIN, PMAX = PAPER_SCHEME.min_working_pressure, PAPER_SCHEME.max_pressure
 
 
 @pytest.fixture(scope="module")
 def solver():
-    return get_solver(PAPER_PROTOTYPE)
+    return get_solver(PAPER_SCHEME)
 
 
 def fk_tips(p):
     from softcath.kinematics import solve_pose
 
-    return np.asarray(solve_pose(PAPER_PROTOTYPE, np.asarray(p, float).reshape(-1, 3),
+    return np.asarray(solve_pose(PAPER_SCHEME, np.asarray(p, float).reshape(-1, 3),
                                  polylines=False).tip)
 
 
@@ -47,11 +47,11 @@ def test_tables_match_single_muscle_curves(solver):
     from softcath.kinematics import single_muscle_curve
 
     for m in range(3):
-        c = single_muscle_curve(PAPER_PROTOTYPE, m, [PMAX])
+        c = single_muscle_curve(PAPER_SCHEME, m, [PMAX])
         assert solver.tables.reach_m[m] == pytest.approx(
             float(np.hypot(*c.projected_tip[0])), rel=1e-9)
         # Its direction is the muscle's (section 4: R 307.5, G 219, B 75 deg).
-        d = solver.tables.directions_rad[m] - PAPER_PROTOTYPE.muscle_angles[m]
+        d = solver.tables.directions_rad[m] - PAPER_SCHEME.muscle_angles[m]
         assert math.cos(d) == pytest.approx(1.0, abs=1e-12)
 
 
@@ -151,7 +151,8 @@ def test_circle_pressures_change_continuously(solver):
 
 def test_command_line_end_to_end():
     proc = subprocess.run([sys.executable, "-m", "softcath.cli", "ik", "--target-mm", "6", "-4",
-                           "--json"], capture_output=True, text=True, timeout=600)
+                           "--design", "paper_scheme", "--json"],
+                          capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     d = json.loads(proc.stdout)
     assert d["sector"] in ("R-G", "G-B", "B-R")

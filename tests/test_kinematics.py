@@ -15,7 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_SCHEME
 from softcath.errors import InputError
 from softcath.kinematics import (
     beam_gain,
@@ -33,7 +33,7 @@ from softcath.kinematics import segments as seg
 from softcath.kinematics.equilibrium import DeflectionTable
 from softcath.units import KPA, MM
 
-D = PAPER_PROTOTYPE
+D = PAPER_SCHEME
 N, L0, A = D.segments, D.backbone_length, D.muscle_offset
 
 # Table 1 (section 4.1): 7.6 mm free, 6.9 mm under 1.69 N, at 689.4 kPa.

@@ -26,7 +26,7 @@ def run_json(capsys, *args):
 
 
 def test_fk_json_fields(capsys):
-    data = run_json(capsys, "fk", "--pressure-kpa", "R=689.4")
+    data = run_json(capsys, "fk", "--pressure-kpa", "R=689.4", "--design", "paper_scheme")
     assert data["pressures_kpa"] == {"R": 689.4, "G": 0.0, "B": 0.0}
     assert len(data["tip_mm"]) == 3
     assert len(data["backbone_mm"]) == 16 and len(data["backbone_mm"][0]) == 3

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from softcath import PAPER_PROTOTYPE, mpam
+from softcath import PAPER_SCHEME, mpam
 from softcath.cli import main
 from softcath.kinematics import (
     beam_gain,
@@ -21,7 +21,7 @@ from softcath.kinematics import (
 from softcath.kinematics.equilibrium import default_contraction
 from softcath.units import KPA, MM
 
-D = PAPER_PROTOTYPE
+D = PAPER_SCHEME
 
 
 @pytest.fixture(scope="module")

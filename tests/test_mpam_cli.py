@@ -17,7 +17,7 @@ def run(capsys, *argv):
 
 def test_contraction_json(capsys):
     code, out, err = run(capsys, "mpam", "contraction", "--length-mm", "45", "--pressure-kpa",
-                         "689.4", "--json")
+                         "689.4", "--design", "paper_scheme", "--json")
     assert code == 0 and err == ""
     data = json.loads(out)
     for key in ("model", "length_mm", "pressure_kpa", "force_n", "contraction_mm",
@@ -31,7 +31,7 @@ def test_contraction_json(capsys):
 
 def test_contraction_table_and_models(capsys):
     code, out, _ = run(capsys, "mpam", "contraction", "--pressure-kpa", "100", "--force-n",
-                       "0")
+                       "0", "--design", "paper_scheme")
     assert code == 0 and "elongation" in out and "critical pressure" in out
     for model in ("ideal", "tondu", "hocking"):
         code, out, _ = run(capsys, "mpam", "contraction", "--pressure-kpa", "689.4",
@@ -118,7 +118,7 @@ def test_loaded_muscle_explains_phase_and_critical_pressure(capsys):
     # 1.69 N stretches the muscle at 50 kPa, and the load alone has closed the
     # tube-braid gap (the improved model's eq. (4) root is negative).
     code, out, _ = run(capsys, "mpam", "contraction", "--force-n", "1.69", "--pressure-kpa",
-                       "50")
+                       "50", "--design", "paper_scheme")
     assert code == 0
     assert "negative: the load stretches it" in out
     assert "contraction (tube pressed on the braid" in out

@@ -7,14 +7,14 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from softcath.design import PAPER_PROTOTYPE
+from softcath.design import PAPER_SCHEME
 from softcath.errors import ConvergenceError, InputError
 from softcath.mpam import ImprovedModel, get_model, stiffness_curve
 from softcath.mpam._base import bracket_solve
 from softcath.mpam.thick_cylinder import rod_load, stuck_stiffness
 from softcath.mpam.thick_cylinder.equations import _const
 
-MUSCLE = PAPER_PROTOTYPE.muscle
+MUSCLE = PAPER_SCHEME.muscle
 IMPROVED = get_model("improved")
 P100PSI = 689.4e3   # section 4.1: 100 psi
 P120PSI = 827e3     # section 2: the reservoir's 120 psi, the maximum of Figs. 6-7

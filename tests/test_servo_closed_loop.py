@@ -13,7 +13,7 @@ import pytest
 # The simulated device films itself through softcath.vision.
 pytest.importorskip("cv2", reason="needs the vision extra: pip install 'softcath[vision]'")
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_SCHEME
 from softcath.errors import InputError
 from softcath.sim import SimulatedDevice, draw_mismatch
 from softcath.sim.closed_loop import servo_step
@@ -21,39 +21,39 @@ from softcath.sim.mismatch import free_contraction
 
 
 def test_mismatch_draw_is_seeded_and_within_its_band():
-    a = draw_mismatch(PAPER_PROTOTYPE, 15, seed=3)
-    b = draw_mismatch(PAPER_PROTOTYPE, 15, seed=3)
-    c = draw_mismatch(PAPER_PROTOTYPE, 15, seed=4)
+    a = draw_mismatch(PAPER_SCHEME, 15, seed=3)
+    b = draw_mismatch(PAPER_SCHEME, 15, seed=3)
+    c = draw_mismatch(PAPER_SCHEME, 15, seed=4)
     assert a.design == b.design and a.design != c.design
     for name, f in a.factors.items():
         assert 0.85 - 1e-6 <= f <= 1.15 + 1e-6, (name, f)
     assert all(abs(t) <= 5.0 for t in a.angle_offsets_deg)  # 15 / 3 deg
-    d, n = a.design, PAPER_PROTOTYPE
+    d, n = a.design, PAPER_SCHEME
     assert np.isclose(d.flexural_rigidity / n.flexural_rigidity,
                       a.factors["flexural_rigidity_n_mm2"])
     assert np.isclose(free_contraction(d) / free_contraction(n), a.factors["free_contraction_mm"])
-    assert draw_mismatch(PAPER_PROTOTYPE, 0, seed=1).design == PAPER_PROTOTYPE
+    assert draw_mismatch(PAPER_SCHEME, 0, seed=1).design == PAPER_SCHEME
     with pytest.raises(InputError):
-        draw_mismatch(PAPER_PROTOTYPE, 90)
+        draw_mismatch(PAPER_SCHEME, 90)
 
 
 @pytest.mark.parametrize("seed, target_mm", [(1, (8.0, -6.0)), (2, (-6.0, 4.0))])
 def test_closed_loop_beats_open_loop_tenfold_on_a_mismatched_device(seed, target_mm):
-    m = draw_mismatch(PAPER_PROTOTYPE, 15, seed=seed)
+    m = draw_mismatch(PAPER_SCHEME, 15, seed=seed)
     with SimulatedDevice(m.design, pneumatics="lag", noise_sigma=5.0, blur_sigma_px=1.0,
                          seed=seed) as dev:
-        res = servo_step(PAPER_PROTOTYPE, dev, np.array(target_mm) * 1e-3, duration_s=1.3)
+        res = servo_step(PAPER_SCHEME, dev, np.array(target_mm) * 1e-3, duration_s=1.3)
     assert res.reachable
     assert res.open_loop_error_m > 1e-3  # a 15 % device is mm off in open loop
     assert res.closed_loop_error_m * 10 <= res.open_loop_error_m
     assert res.closed_loop_error_m <= 0.3e-3  # the steady-state target
-    assert res.record.setpoints_pa.max() <= PAPER_PROTOTYPE.max_pressure
+    assert res.record.setpoints_pa.max() <= PAPER_SCHEME.max_pressure
 
 
 def test_hidden_mark_holds_the_pressures_and_is_found_again():
-    m = draw_mismatch(PAPER_PROTOTYPE, 15, seed=5)
+    m = draw_mismatch(PAPER_SCHEME, 15, seed=5)
     with SimulatedDevice(m.design, pneumatics="lag", seed=5) as dev:
-        res = servo_step(PAPER_PROTOTYPE, dev, [7e-3, 3e-3], duration_s=2.0, hide=(0.8, 1.3))
+        res = servo_step(PAPER_SCHEME, dev, [7e-3, 3e-3], duration_s=2.0, hide=(0.8, 1.3))
     rec = res.record
     hidden = (rec.time_s > 0.9) & (rec.time_s < 1.3)
     assert all(rec.mode[k] == "hold" for k in np.flatnonzero(hidden))
@@ -67,9 +67,9 @@ def test_hidden_mark_holds_the_pressures_and_is_found_again():
 
 
 def test_closed_loop_with_the_firmware_in_simavr_on_the_plant():
-    m = draw_mismatch(PAPER_PROTOTYPE, 15, seed=1)
+    m = draw_mismatch(PAPER_SCHEME, 15, seed=1)
     with SimulatedDevice(m.design, pneumatics="plant", seed=1) as dev:
-        res = servo_step(PAPER_PROTOTYPE, dev, [8e-3, -6e-3], duration_s=1.2)
+        res = servo_step(PAPER_SCHEME, dev, [8e-3, -6e-3], duration_s=1.2)
     assert res.closed_loop_error_m * 10 <= res.open_loop_error_m
     assert res.closed_loop_error_m <= 0.3e-3
 

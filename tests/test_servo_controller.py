@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_SCHEME
 from softcath.control.servo import ServoController, ServoSettings
 from softcath.errors import InputError
 
@@ -42,7 +42,7 @@ def _run(ctl, tip, frames, t0=0.0, measure=True):
 def solver():
     from softcath.inverse import get_solver
 
-    return get_solver(PAPER_PROTOTYPE)
+    return get_solver(PAPER_SCHEME)
 
 
 def test_converges_on_a_distorted_device_and_open_loop_does_not(solver):
@@ -51,7 +51,7 @@ def test_converges_on_a_distorted_device_and_open_loop_does_not(solver):
     A = 1.3 * np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
     target = np.array([6e-3, -4e-3])
     for closed in (True, False):
-        ctl = ServoController(PAPER_PROTOTYPE, solver=solver, closed_loop=closed)
+        ctl = ServoController(PAPER_SCHEME, solver=solver, closed_loop=closed)
         ctl.set_target(target)
         cmds = _run(ctl, _device(ctl, A), 120)
         err = np.linalg.norm(_device(ctl, A)(cmds[-1].pressures_pa) - target)
@@ -64,18 +64,18 @@ def test_converges_on_a_distorted_device_and_open_loop_does_not(solver):
 
 
 def test_pressures_stay_within_bounds_and_unreachable_target_does_not_wind_up(solver):
-    ctl = ServoController(PAPER_PROTOTYPE, solver=solver)
+    ctl = ServoController(PAPER_SCHEME, solver=solver)
     weak = _device(ctl, 0.6 * np.eye(2))  # the device reaches only 60 % of the model's reach
     far = np.array([0.0, -25e-3])          # beyond even the model's workspace
     ctl.set_target(far)
     cmds = _run(ctl, weak, 300)
     p = np.array([c.pressures_pa for c in cmds])
-    assert p.max() <= PAPER_PROTOTYPE.max_pressure + 1e-9
+    assert p.max() <= PAPER_SCHEME.max_pressure + 1e-9
     assert p.min() >= 0.0
     assert cmds[-1].clamped
     # converged to the clamped point: the pressures no longer move, a muscle at 827 kPa
     assert np.abs(p[-1] - p[-30]).max() < 1.0
-    assert np.isclose(p[-1].max(), PAPER_PROTOTYPE.max_pressure)
+    assert np.isclose(p[-1].max(), PAPER_SCHEME.max_pressure)
     # the integral did not wind up: it carries the target onto the workspace's boundary
     # and no farther (target + integral is its own clamped point, on the boundary)
     held = far + ctl.integral
@@ -89,7 +89,7 @@ def test_pressures_stay_within_bounds_and_unreachable_target_does_not_wind_up(so
     near = np.array([3e-3, -2e-3])
     ctl.set_target(near)
     after = _run(ctl, weak, 90, t0=600 * DT)
-    fresh = ServoController(PAPER_PROTOTYPE, solver=solver)
+    fresh = ServoController(PAPER_SCHEME, solver=solver)
     fresh.set_target(near)
     ref = _run(fresh, _device(fresh, 0.6 * np.eye(2)), 90)
 
@@ -102,7 +102,7 @@ def test_pressures_stay_within_bounds_and_unreachable_target_does_not_wind_up(so
 
 def test_rate_limit_bounds_every_step(solver):
     settings = ServoSettings(max_rate_kpa_per_s=2000.0)
-    ctl = ServoController(PAPER_PROTOTYPE, settings, solver=solver)
+    ctl = ServoController(PAPER_SCHEME, settings, solver=solver)
     ctl.set_target([8e-3, -6e-3])
     cmds = _run(ctl, _device(ctl, np.eye(2)), 60)
     p = np.array([np.zeros(3)] + [c.pressures_pa for c in cmds])
@@ -114,7 +114,7 @@ def test_rate_limit_bounds_every_step(solver):
 
 def test_lost_tracking_holds_then_follows_open_loop_then_recovers(solver):
     settings = ServoSettings(lost_frames=3)
-    ctl = ServoController(PAPER_PROTOTYPE, settings, solver=solver)
+    ctl = ServoController(PAPER_SCHEME, settings, solver=solver)
     dev = _device(ctl, 1.2 * np.eye(2))
     target = np.array([5e-3, 5e-3])
     ctl.set_target(target)
@@ -140,7 +140,7 @@ def test_lost_tracking_holds_then_follows_open_loop_then_recovers(solver):
 
 
 def test_rest_vents_and_bad_settings_are_refused(solver):
-    ctl = ServoController(PAPER_PROTOTYPE, solver=solver)
+    ctl = ServoController(PAPER_SCHEME, solver=solver)
     ctl.set_target([0.0, 0.0])
     cmds = _run(ctl, lambda p: np.array([1e-4, -1e-4]), 20)  # noise around the axis
     assert np.all(cmds[-1].pressures_pa == 0.0)
@@ -153,7 +153,7 @@ def test_rest_vents_and_bad_settings_are_refused(solver):
 
 
 def test_jacobian_matches_finite_differences_of_the_model(solver):
-    ctl = ServoController(PAPER_PROTOTYPE, solver=solver)
+    ctl = ServoController(PAPER_SCHEME, solver=solver)
     p = np.array([500e3, 0.0, 300e3])
     J = ctl.jacobian_mm_per_kpa(p)
     for col, k in enumerate((0, 2)):

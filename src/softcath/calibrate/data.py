@@ -56,6 +56,8 @@ __all__ = [
     "load_tips_json",
     "load_recording",
     "check_against_design",
+    "EXAMPLES",
+    "example_path",
 ]
 
 #: Muscle table columns: name -> (required, SI factor, what).
@@ -437,9 +439,34 @@ def load_recording(path: str | Path, tips: str | Path | None, *,
 
 # --------------------------------------------------------------------------- dispatch
 
+#: Example data shipped with softcath, by the name ``--data`` also accepts:
+#: the paper's stated (measured) figures, and synthetic bench data with known truth.
+EXAMPLES: dict[str, str] = {
+    "paper-figures": "paper_figures.toml",
+    "bench-synthetic": "bench_synthetic.csv",
+}
+
+
+def example_path(name: str) -> Path:
+    """The file of the shipped example ``name`` (one of :data:`EXAMPLES`)."""
+    from importlib import resources
+
+    if name not in EXAMPLES:
+        raise InputError(f"unknown example data {name!r}; choose one of {', '.join(EXAMPLES)}")
+    return Path(str(resources.files("softcath").joinpath("data", "calibration",
+                                                           EXAMPLES[name])))
+
+
 def load_data(path: str | Path, *, tips: str | Path | None = None,
               session: int | None = None) -> Dataset:
-    """Read a data file by its extension: ``.csv``, ``.json``, a recording (``.sqlite``)."""
+    """Read a data file by its extension: ``.csv``, ``.json``, a recording (``.sqlite``).
+
+    ``.toml`` files are stated figures (:mod:`.figures`). A name of
+    :data:`EXAMPLES` (``paper-figures``, ``bench-synthetic``) that is not a file
+    here reads the example shipped with softcath.
+    """
+    if isinstance(path, str) and path in EXAMPLES and not Path(path).exists():
+        path = example_path(path)
     p = Path(path)
     suffix = p.suffix.lower()
     if not p.exists():

@@ -507,7 +507,10 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
         lo_i, hi_i = v - tq * s, v + tq * s
         start = p.get_display(design)
         if p.name == _RECIPROCAL:
-            value = math.inf if v <= 0 else 1.0 / v
+            # At the bound 1/kappa = 0 the fit says "no frustum growth": kappa = inf,
+            # not the 1/(1e-10 mm/N) the solver's last step happens to hold.
+            at_zero = active[i] != 0 and v <= problem.lo[i] + 1e-9 * problem.typical[i]
+            value = math.inf if v <= 0 or at_zero else 1.0 / v
             ci = (1.0 / hi_i if hi_i > 0 else math.inf, 1.0 / lo_i if lo_i > 0 else math.inf)
             estimates.append(ParameterEstimate(
                 p.name, p.unit, start, value, min(ci), max(ci), "1/kappa", "mm/N", v, s,
@@ -516,7 +519,14 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
             estimates.append(ParameterEstimate(
                 p.name, p.unit, start, v, lo_i, hi_i, p.name, p.unit, v, s,
                 bool(active[i] != 0), (float(problem.lo[i]), float(problem.hi[i]))))
-        if active[i] != 0:
+        if active[i] != 0 and p.name == _RECIPROCAL:
+            # Said in kappa's own unit (N/mm), as the table gives it.
+            k_lo = 1.0 / problem.hi[i] if problem.hi[i] > 0 else math.inf
+            k_hi = 1.0 / problem.lo[i] if problem.lo[i] > 0 else math.inf
+            warnings.append(f"{p.name} ended at a bound of the fit ({k_lo:g} .. {k_hi:g} "
+                            f"N/mm{'; inf: no frustum growth' if math.isinf(k_hi) else ''}); "
+                            "its interval is not reliable")
+        elif active[i] != 0:
             warnings.append(f"{p.name} ended at a bound of the fit "
                             f"({problem.lo[i]:g} .. {problem.hi[i]:g} "
                             f"{problem.internal_unit(p)}); its interval is not reliable")

@@ -9,6 +9,7 @@ import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -108,22 +109,25 @@ def add_command(sub, name: str, handler: Handler, help: str, *, design: bool = T
                         help="print one JSON object on stdout instead of a table")
     if design:
         parser.add_argument("--design", metavar="FILE", default=None,
-                            help="design TOML file (default: the paper's prototype)")
+                            help="design TOML file, or a preset: paper_prototype (the default, "
+                                 "physical) or paper_scheme (the paper's scheme reproduction)")
     parser.set_defaults(handler=handler, needs_extras=needs)
     return parser
 
 
 def load_design_arg(args: argparse.Namespace):
-    """The design named by ``--design``, or the default for ``--model``.
+    """The design named by ``--design`` (a file or a preset name), or the default for ``--model``.
 
     Without ``--design``: the paper's prototype, except for ``--model paper``,
     which reproduces the paper's scheme with the values its eq. (10) needs
     (the ``paper_scheme`` preset, labelled as such).
     """
-    from ..design import PAPER_PROTOTYPE, PAPER_SCHEME, load_design
+    from ..design import PAPER_PROTOTYPE, PAPER_SCHEME, PRESETS, load_design, load_preset
 
     path = getattr(args, "design", None)
     if path is not None:
+        if path in PRESETS and not Path(path).exists():
+            return load_preset(path)
         return load_design(path)
     return PAPER_SCHEME if getattr(args, "model", None) == "paper" else PAPER_PROTOTYPE
 

@@ -79,7 +79,7 @@ def _fk(args: argparse.Namespace) -> Output:
         model = get_backbone_model("paper", method=args.method, segments=segments,
                                    combine=args.combine)
         pose = model.pose(design, [v * KPA for v in p_kpa])
-        mpam_name = default_model_name()
+        mpam_name = default_model_name(design)
     angle = float(pose.bending_plane_angle_to_j)
     # The sum of the segment lengths: l0 for one muscle and for combine="moment";
     # the paper's construction stretches or shortens it (docs/kinematics.md); the
@@ -247,7 +247,7 @@ def _workspace(args: argparse.Namespace) -> Output:
         "model": args.model,
         "method": args.method if args.model == "paper" else "fast",
         "combine": ws.combine,
-        "mpam_model": default_model_name() if args.model == "paper" else design.muscle.law,
+        "mpam_model": default_model_name(design) if args.model == "paper" else design.muscle.law,
         "converged": ws.converged,
         "pairs_at_geometric_limit": ws.at_limit,
     }

@@ -57,8 +57,10 @@ def register(sub) -> None:
 def _muscle_flags(p) -> None:
     p.add_argument("--length-mm", type=float, default=None,
                    help="muscle length l_0 (mm; default: the design's, 45)")
-    p.add_argument("--model", default="improved",
-                   help="improved (default), ideal, tondu or hocking")
+    p.add_argument("--model", default=None,
+                   help="improved, ideal, tondu, hocking or braid-energy (default: the "
+                        "design's law: braid-energy for paper_prototype, improved for "
+                        "paper_scheme)")
 
 
 def _setup(args):
@@ -75,7 +77,7 @@ def _setup(args):
                              f"({low:.6g}, inf) mm (more than twice the {low / 2:.6g} mm "
                              "end frustum)")
         muscle = muscle.replace(length=length * MM)
-    return design, muscle, get_model(args.model)
+    return design, muscle, get_model(design.muscle.law if args.model is None else args.model)
 
 
 def _pressure(design, flag: str, value: float) -> float:

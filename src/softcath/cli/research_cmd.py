@@ -29,8 +29,10 @@ def register(sub) -> None:
     p.add_argument("--data", metavar="FILE", action="append", required=True,
                    help="measurements: CSV (pressure_kpa,contraction_mm[,force_n][,length_mm] "
                         "or pressure_r_kpa,pressure_g_kpa,pressure_b_kpa,tip_x_mm,tip_y_mm"
-                        "[,tip_z_mm]), JSON tips with pressures_kpa, or a teleop recording "
-                        "(.sqlite) with --tips; repeat for several files")
+                        "[,tip_z_mm]), JSON tips with pressures_kpa, a teleop recording "
+                        "(.sqlite) with --tips, or stated figures (.toml); the shipped "
+                        "examples by name: paper-figures, bench-synthetic; repeat for "
+                        "several files")
     p.add_argument("--tips", metavar="FILE", default=None,
                    help="measured tips (JSON or CSV with time_s) joined by time with a "
                         "recording's measured pressures")
@@ -38,10 +40,14 @@ def register(sub) -> None:
                    help="session of the recording (default: the latest)")
     p.add_argument("--fit", metavar="NAMES", default=None,
                    help="comma-separated parameters: E, E_nyl, gap, kappa, mu, phi, theta0, a, "
-                        "EI, angle_R, angle_G, angle_B (default: E,gap[,kappa] for MPAM data, "
-                        "a,EI for tips)")
+                        "EI, angle_R, angle_G, angle_B (default: what the data can identify: "
+                        "E,gap for MPAM data (plus kappa for loaded rows with the improved "
+                        "model), a,EI for tips, E,a,EI for stated figures)")
     p.add_argument("--model", default=None,
-                   help="MPAM model (default: the paper's improved model)")
+                   help="MPAM model (default: the design's law)")
+    p.add_argument("--bounds", choices=("fit", "physical"), default=None,
+                   help="keep fitted values in wide limits (fit) or in the paper device's "
+                        "physical bounds (physical; the default for stated figures)")
     p.add_argument("--out", metavar="FILE.toml", default=None,
                    help="write the calibrated design here")
     p.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
@@ -88,16 +94,28 @@ def register(sub) -> None:
 
 # --------------------------------------------------------------------------- calibrate
 
-def _default_fit(datasets) -> str:
+def _default_fit(datasets, design, model) -> str:
+    """What the data can identify, for the law the fit uses.
+
+    Bench data: the bladder modulus and the gap; the frustum growth kappa only
+    when rows carry a load and the law has it (the section 3.1 model). Tips: a
+    and EI. Stated figures: E, a and EI when some figure involves the
+    end-effector, else E and the gap.
+    """
     import numpy as np
 
     from ..calibrate import MuscleTable
 
+    law = design.muscle.law if model is None else model
     kinds = {d.kind for d in datasets}
     names = []
+    if "figures" in kinds:
+        kinematic = any(getattr(d, "kinematic", False) for d in datasets)
+        return "E,a,EI" if kinematic else "E,gap"
     if "muscle" in kinds:
         names += ["E", "gap"]
-        if any(isinstance(d, MuscleTable) and np.any(d.force > 0) for d in datasets):
+        if law == "improved" and any(isinstance(d, MuscleTable) and np.any(d.force > 0)
+                                     for d in datasets):
             names.append("kappa")
     if "tips" in kinds:
         names += ["a", "EI"]
@@ -113,7 +131,7 @@ def _estimate_data(e) -> dict:
 
 def _summary_data(s) -> dict:
     return {"source": s.source, "kind": s.kind, "rows": s.rows, "rms_mm": s.rms_mm,
-            "max_mm": s.max_mm}
+            "max_mm": s.max_mm, "unit": s.unit}
 
 
 def _calibrate(args) -> Output:
@@ -130,11 +148,14 @@ def _calibrate(args) -> Output:
     if args.tips and len(args.data) != 1:
         raise InputError("--tips goes with exactly one --data recording")
     datasets = [load_data(path, tips=args.tips, session=args.session) for path in args.data]
-    fit = args.fit if args.fit is not None else _default_fit(datasets)
+    fit = args.fit if args.fit is not None else _default_fit(datasets, design, args.model)
+    bounds = args.bounds or ("physical" if any(d.kind == "figures" for d in datasets)
+                             else "fit")
     res = calibrate(design, datasets, fit, model=args.model,
-                    max_evaluations=args.max_evaluations)
+                    max_evaluations=args.max_evaluations, bounds=bounds)
     data = {
         "model": res.model,
+        "bounds": bounds,
         "fit": [e.name for e in res.parameters],
         "confidence": CONFIDENCE,
         "parameters": [_estimate_data(e) for e in res.parameters],
@@ -172,16 +193,18 @@ def _calibrate(args) -> Output:
                      + ("  (at a bound)" if e.at_bound else ""))
     lines.append("")
     lines.append(f"{'data':<40} {'rows':>5} {'RMS before':>11} {'RMS after':>10} "
-                 f"{'max after':>10}  (mm)")
+                 f"{'max after':>10}  unit")
     for b, a in zip(res.before, res.after, strict=True):
         lines.append(f"{b.source[-40:]:<40} {b.rows:>5} {b.rms_mm:>11.4g} {a.rms_mm:>10.4g} "
-                     f"{a.max_mm:>10.4g}")
+                     f"{a.max_mm:>10.4g}  {a.unit}")
     lines.append("")
     lines.append(format_table([
         ("model", res.model),
         ("converged", f"{'yes' if res.converged else 'NO'} ({res.iterations} iterations, "
                       f"{res.evaluations} evaluations): {res.message}"),
-        ("noise estimate (mm)", f"{res.sigma_mm:.4g} ({res.dof} degrees of freedom)"),
+        (("noise estimate (mm)", f"{res.sigma_mm:.4g} ({res.dof} degrees of freedom)")
+         if math.isfinite(res.sigma_mm) else
+         ("intervals", "from the stated sigmas (residuals in sigmas)")),
     ]))
     for w in res.warnings:
         lines.append(f"warning: {w}")
@@ -269,11 +292,16 @@ def _sweep(args) -> Output:
 # --------------------------------------------------------------------------- reproduce
 
 def _reproduce(args) -> Output:
+    from ..design import PAPER_PROTOTYPE, PAPER_SCHEME
     from ..report import build_report
 
-    design = load_design_arg(args)
+    # Without --design: the paper's scheme with its own values (Table 1 and the
+    # rest of sections 3-5), and the physical preset on the guided rod beside it.
+    given = getattr(args, "design", None) is not None
+    design = load_design_arg(args) if given else PAPER_SCHEME
     rep = build_report(design, args.out, quick=args.quick, model=args.model,
-                       progress=lambda msg: sys.stderr.write(f"reproduce: {msg}\n"))
+                       progress=lambda msg: sys.stderr.write(f"reproduce: {msg}\n"),
+                       rod_design=design if given else PAPER_PROTOTYPE)
     data = {
         "out": str(rep.out_dir),
         "html": str(rep.html_path),
@@ -282,6 +310,10 @@ def _reproduce(args) -> Output:
         "timings": [t.as_dict() for t in rep.timings],
         "elapsed_s": rep.elapsed_s,
         "quick": rep.quick,
+        "held_out": [{"key": r.key, "what": r.what, "unit": r.unit, "paper": r.paper,
+                      "source": r.source, "fitted": r.fitted, "rod": r.rod,
+                      "rod_error": r.error("rod"), "paper_scheme": r.paper_scheme,
+                      "paper_scheme_error": r.error("paper")} for r in rep.held_out],
     }
     rows = []
     for c in rep.comparisons:
@@ -297,6 +329,9 @@ def _reproduce(args) -> Output:
         ("solve time of", "paper (s)", "softcath (s)", "faster by"),
         [(t.label, f"{t.paper_s:g}", f"{t.softcath_s:.3g}", f"{t.speedup:.3g}x")
          for t in rep.timings], right=(1, 2, 3), wrap={0: 44}))
+    from ..report.heldout import format_held_out
+
+    lines += ["", format_held_out(rep.held_out), ""]
     lines.append(f"report written to {rep.html_path} ({len(rep.figures)} figures, "
                  f"{rep.elapsed_s:.1f} s)")
     return Output(data, "\n".join(lines))

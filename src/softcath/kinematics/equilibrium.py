@@ -115,10 +115,15 @@ def muscle_length(design: EndEffectorDesign, contraction):
     return design.backbone_length * (1.0 - contraction / design.muscle.length)
 
 
-def default_model_name() -> str:
-    """The MPAM model the kinematics uses: the paper's "improved" one when available."""
+def default_model_name(design: EndEffectorDesign | None = None) -> str:
+    """The MPAM model the kinematics uses: the design's own law (``design.muscle.law``).
+
+    Without a design, the paper's "improved" one when available.
+    """
     from .. import mpam
 
+    if design is not None:
+        return design.muscle.law
     models = getattr(mpam, "MODELS", ())
     return "improved" if "improved" in models else getattr(mpam, "DEFAULT_MODEL", "improved")
 
@@ -127,7 +132,7 @@ def default_contraction(design: EndEffectorDesign, method: str = "fast",
                         model: str | None = None) -> ContractionFn:
     """The MPAM model the kinematics uses unless told otherwise.
 
-    ``model`` defaults to :func:`default_model_name`. ``method="fast"`` takes
+    ``model`` defaults to the design's law (:func:`default_model_name`). ``method="fast"`` takes
     :func:`softcath.mpam.fast_contraction`; the other methods take the model's
     own (reference) ``contraction``. Cached per design, since a fast model
     may build tables when it is made.
@@ -138,7 +143,7 @@ def default_contraction(design: EndEffectorDesign, method: str = "fast",
     if hit is not None and hit[0] is design:
         return hit[1]
     try:
-        name = default_model_name() if model is None else model
+        name = default_model_name(design) if model is None else model
     except ImportError as exc:  # pragma: no cover - the tree's state
         raise SoftcathError("the MPAM statics (softcath.mpam) are not available; "
                             "pass contraction=... to the kinematics") from exc

@@ -243,12 +243,17 @@ class BraidEnergyModel(BaseMuscleModel):
         shape = p.shape
         p, f = p.ravel(), f.ravel()
         lo = np.full(p.shape, g.la_lock)
-        hi = np.full(p.shape, g.la_max * (1.0 - 1e-9))
+        # Near the bore closing the force diverges, which slows the bracket down:
+        # start from a 3 % stretch, which holds every load but the largest.
+        mid = np.full(p.shape, min(1.03 * g.la0, g.la_max * (1.0 - 1e-9)))
+        f_mid = _forces(g, p, mid)[0] - f
+        hi = np.where(f_mid >= 0.0, mid, g.la_max * (1.0 - 1e-9))
+        lo = np.where(f_mid >= 0.0, lo, mid)
 
         def fun(x, idx):
             return _forces(g, p[idx], x)[0] - f[idx]
 
-        res = bracket_solve(fun, lo, hi, xtol=1e-13, rtol=1e-15)
+        res = bracket_solve(fun, lo, hi, xtol=1e-12, rtol=1e-14)
         if not np.all(res.converged):
             i = int(np.argmin(res.converged))
             raise ConvergenceError(f"braid-energy model: no equilibrium at {p[i] / 1e3:.6g} "
@@ -313,7 +318,9 @@ class BraidEnergyModel(BaseMuscleModel):
         r_b = np.sqrt(np.maximum(g.rb2 * (1.0 - (la / g.ba) ** 2), 0.0))
         sin_th = np.clip(r_b / math.sqrt(g.rb2), 0.0, 1.0)
         crit = self.critical_pressure(muscle, f)
-        phase = np.where(g.la0 - la.reshape(shape) < 0.0, "elongation", "contraction")
+        # As for the improved model: the phases of section 3.1 are before and after
+        # the tube touches the braid (eq. (3)-(4) and (5)-(7)).
+        phase = np.where(contact.reshape(shape), "contraction", "elongation")
         return MuscleState(
             model=self.name, pressure=p, force=f, contraction=(g.la0 - la).reshape(shape),
             length=(la + 2.0 * g.phi).reshape(shape),
@@ -345,11 +352,18 @@ def _fast_table(self, muscle: MuscleGeometry, pressure_max: float, force_max: fl
     from .fast import build_table
 
     f_close = gap_closing_load(self, muscle)
-    if f_close <= 0.0 or f_close >= force_max:
-        pieces = [(0.0, force_max, lambda f: self.critical_pressure(muscle, f))]
-    else:
-        pieces = [(0.0, f_close, lambda f: self.critical_pressure(muscle, f)),
-                  (f_close, force_max, None)]
+
+    def corner(f):
+        return self.critical_pressure(muscle, f)
+
+    # Above the gap-closing load the curve is smooth but steep at low pressure for
+    # small loads (the stretched tube giving way to contraction): more load cells there.
+    cuts = [c for c in (f_close, 5 * f_close, 25 * f_close) if 0.0 < c < force_max]
+    edges = [0.0] + cuts + [force_max]
+    pieces = [(lo, hi, corner if k == 0 and cuts else None)
+              for k, (lo, hi) in enumerate(zip(edges[:-1], edges[1:], strict=True))]
+    if not cuts:
+        pieces = [(0.0, force_max, corner)]
     return build_table(lambda p, f: self.contraction(muscle, p, f), pieces, pressure_max,
                        force_max, tolerance=tolerance)
 

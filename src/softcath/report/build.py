@@ -139,6 +139,8 @@ class Report:
     elapsed_s: float
     quick: bool
     machine: dict = field(default_factory=dict)
+    #: fitted and held-out figures, rod and paper-scheme (:mod:`softcath.report.heldout`)
+    held_out: tuple = ()
 
     @property
     def figures(self) -> list[Path]:
@@ -481,7 +483,7 @@ def _ik_section(design, model_name, contraction, st: Settings, out: Path) -> Sec
     from ..inverse.solve import IKSolver, get_solver
     from ..kinematics.equilibrium import default_model_name
 
-    if model_name == default_model_name():
+    if model_name == default_model_name(design):
         solver = get_solver(design)
     else:
         solver = IKSolver(design, forward=_ModelForward(design, model_name, contraction))
@@ -560,10 +562,38 @@ def _timings(design, model_name, contraction, st: Settings) -> tuple[Timing, ...
 
 # --------------------------------------------------------------------------- entry point
 
+def _held_out_section(rod_design: EndEffectorDesign) -> tuple[Section, tuple]:
+    from .heldout import held_out_table
+
+    rows = held_out_table(rod_design)
+    table = tuple(("fitted" if r.fitted else "held out", r.what, r.unit, f"{r.paper:.4g}",
+                   f"{r.rod:.4g}", f"{r.error('rod'):+.3g}", f"{r.paper_scheme:.4g}",
+                   f"{r.error('paper'):+.3g}", r.source) for r in rows)
+    intro = ("The physical preset (paper_prototype: the muscles inside the 8 mm body, the "
+             "braid-energy MPAM law inside the braid's virtual-work bound, no friction) is "
+             "calibrated on five figures the paper measured and judged on the rest. 'rod' is "
+             "the guided backbone with that design (each MPAM a tendon guided by the outer "
+             "spring: the arc kappa = a |sum F u| / EI); 'paper-scheme' is eq. (10) and the "
+             "section 4 iteration with the values that reproduce Table 1 (paper_scheme: "
+             "a = 4.5 mm, braid friction). Error = model - paper. docs/reproduction.md says "
+             "why each figure that is missed is missed.")
+    header = ("", "figure", "unit", "paper", "rod", "rod error", "paper-scheme",
+              "paper-scheme error", "source")
+    section = Section("heldout", "Calibrated on what was measured, judged on the rest", intro,
+                      (), (), (("fitted and held-out figures", header, table),))
+    return section, rows
+
+
 def build_report(design: EndEffectorDesign, out_dir: str | Path, *, quick: bool = False,
                  model: str | None = None, settings: Settings | None = None,
-                 progress: Callable[[str], None] | None = None) -> Report:
-    """Compute every comparison, write the PNG figures and ``index.html`` into ``out_dir``."""
+                 progress: Callable[[str], None] | None = None,
+                 rod_design: EndEffectorDesign | None = None) -> Report:
+    """Compute every comparison, write the PNG figures and ``index.html`` into ``out_dir``.
+
+    ``design`` runs the paper's scheme (sections 3-5); the table of fitted and
+    held-out figures puts the guided-rod model with ``rod_design`` (default:
+    ``design``) beside the paper's scheme with the paper-scheme preset.
+    """
     from ..bench import machine_info
     from ..errors import check_choice
     from ..kinematics.equilibrium import default_contraction, default_model_name
@@ -571,7 +601,7 @@ def build_report(design: EndEffectorDesign, out_dir: str | Path, *, quick: bool 
     from .html import write_html
 
     t0 = time.perf_counter()
-    model_name = default_model_name() if model is None else model
+    model_name = default_model_name(design) if model is None else model
     check_choice("MPAM model", model_name, MODELS)
     st = settings or (QUICK if quick else FULL)
     out = Path(out_dir)
@@ -597,6 +627,9 @@ def build_report(design: EndEffectorDesign, out_dir: str | Path, *, quick: bool 
     sections.append(_workspace_section(design, model_name, contraction, st, out))
     say("inverse kinematics (Fig. 26-27)")
     sections.append(_ik_section(design, model_name, contraction, st, out))
+    say("fitted and held-out figures (rod and paper scheme)")
+    held = _held_out_section(design if rod_design is None else rod_design)
+    sections.append(held[0])
     say("solve times")
     timings = _timings(design, model_name, contraction, st)
     not_repro = tuple(v for v in PAPER.values() if not v.reproducible)
@@ -604,7 +637,7 @@ def build_report(design: EndEffectorDesign, out_dir: str | Path, *, quick: bool 
                  not_repro, 0.0, st is QUICK or quick, machine_info())
     elapsed = time.perf_counter() - t0
     rep = Report(rep.out_dir, rep.html_path, design, model_name, rep.sections, timings,
-                 not_repro, elapsed, rep.quick, rep.machine)
+                 not_repro, elapsed, rep.quick, rep.machine, held[1])
     write_html(rep)
     say(f"written to {rep.html_path}")
     return rep

@@ -162,11 +162,11 @@ def _common_pressures(space: DesignSpace, pressures: int | np.ndarray) -> np.nda
     return grid
 
 
-def _model_name(model) -> tuple[object, str]:
+def _model_name(model, design=None) -> tuple[object, str]:
     from ..kinematics.equilibrium import default_model_name
 
     if model is None:
-        model = default_model_name()
+        model = default_model_name(design)
     if isinstance(model, str):
         from ..errors import check_choice
         from ..mpam import MODELS
@@ -189,7 +189,7 @@ def run_sweep(space: DesignSpace, *, pressures: int | np.ndarray = 100, model=No
     (default: about eight tasks per worker, at most 64 designs each).
     """
     grid = _common_pressures(space, pressures)
-    model, name = _model_name(model)
+    model, name = _model_name(model, space.designs[0] if len(space.designs) else None)
     n = len(space.designs)
     t0 = time.perf_counter()
     if scheduler is not None:

@@ -1,0 +1,182 @@
+"""Fitted and held-out figures: both backbone models against what the paper states.
+
+Paper: Ashwin K. P. and A. Ghosal, "A soft-robotic end-effector for
+independently actuating endoscopic catheters", ASME Journal of Mechanisms and
+Robotics (JMR-19-1015). The physical preset is calibrated on five figures the
+paper MEASURED (``data/calibration/paper_figures.toml``); every other figure
+is held out, and this table says how far each model lands from each:
+
+* ``rod``: the guided backbone (each MPAM a tendon guided at offset ``a``,
+  its tension the MPAM law's force at its path length: the arc
+  kappa = a |sum F_i u_i| / EI of :mod:`softcath.calibrate.guided_arc`) with
+  the physical design (``paper_prototype``: a inside the body, the
+  braid-energy law, no friction);
+* ``paper``: the paper's scheme (eq. (10) and the iteration of section 4,
+  :func:`softcath.kinematics.solve_pose`) with the values it needs to
+  reproduce Table 1 (``paper_scheme``: a = 4.5 mm, braid friction).
+
+Nothing here is typed in: the paper's numbers and sources come from
+:data:`softcath.paper.PAPER`, the conditions from
+:data:`softcath.paper.CONDITIONS`, the fitted figures from the calibration
+data file itself.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..design import PAPER_PROTOTYPE, PAPER_SCHEME, EndEffectorDesign
+from ..paper import condition, paper
+
+__all__ = ["HeldOutRow", "held_out_table", "format_held_out"]
+
+
+@dataclass(frozen=True)
+class HeldOutRow:
+    """One figure: the paper's value and each model's, in ``unit``."""
+
+    key: str
+    what: str
+    unit: str
+    paper: float
+    source: str
+    fitted: bool          #: the physical preset was calibrated on it (else held out)
+    rod: float
+    paper_scheme: float
+
+    def error(self, which: str) -> float:
+        """Model minus paper, in ``unit`` (``which``: ``"rod"`` or ``"paper"``)."""
+        return (self.rod if which == "rod" else self.paper_scheme) - self.paper
+
+    def relative(self, which: str) -> float:
+        return self.error(which) / self.paper if self.paper else math.nan
+
+
+def _paper_pose(design: EndEffectorDesign, p_kpa):
+    from ..kinematics import solve_pose
+
+    return solve_pose(design, np.asarray(p_kpa, dtype=float) * 1e3, polylines=False)
+
+
+def _rod_pose(design: EndEffectorDesign, p_kpa):
+    from ..calibrate.guided_arc import guided_arc
+
+    return guided_arc(design, np.asarray(p_kpa, dtype=float) * 1e3)
+
+
+def _angle_to_j(direction) -> float:
+    """Angle (deg) between the plane through k and ``direction`` (x, y) and the j axis."""
+    x, y = float(direction[0]), float(direction[1])
+    return math.degrees(math.acos(min(1.0, abs(y) / math.hypot(x, y))))
+
+
+def _hexagon_ratio(tips_single, tip_pair) -> float:
+    """|reached pair corner| / |A_i e_i + A_j e_j| (Fig. 21's corner), in %."""
+    corner = np.asarray(tips_single[0])[:2] + np.asarray(tips_single[1])[:2]
+    return 100.0 * float(np.linalg.norm(np.asarray(tip_pair)[:2]) / np.linalg.norm(corner))
+
+
+def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
+                   scheme_design: EndEffectorDesign = PAPER_SCHEME) -> tuple[HeldOutRow, ...]:
+    """Every fitted and held-out figure, for the rod model and the paper's scheme."""
+    from importlib import resources
+
+    from ..calibrate.figures import load_figures, predict_figure
+    from ..mpam import get_model, stiffness_curve
+
+    p100, p413, pmax = condition("p_100psi"), condition("p_fig18_r"), condition("p_max")
+    rows: list[HeldOutRow] = []
+
+    # --- fitted: the paper's measured figures, as the calibration saw them.
+    path = resources.files("softcath").joinpath("data", "calibration", "paper_figures.toml")
+    scheme_law = get_model(scheme_design.muscle.law)
+    for k, fig in enumerate(load_figures(path).figures):
+        rod = predict_figure(rod_design, fig)
+        if fig.kind == "tip_deflection":
+            scheme = float(_paper_pose(scheme_design, fig.pressures_kpa).deflection) * 1e3
+        elif fig.kind == "stiffness":
+            # The paper-scheme's load path is the friction-held braid: its tangent at
+            # zero load (softcath.mpam.stiffness_curve), as the report's Fig. 8.
+            curve = stiffness_curve(scheme_law, scheme_design.muscle, fig.pressure_kpa * 1e3)
+            scheme = curve.tangent / 1e3
+        else:
+            scheme = predict_figure(scheme_design, fig, scheme_law)
+        rows.append(HeldOutRow(f"fitted.{k}.{fig.kind}", fig.label(), fig.unit, fig.value,
+                               fig.source, True, rod, scheme))
+
+    # --- held out
+    rod_max = _rod_pose(rod_design, [pmax, 0, 0])
+    sch_max = _paper_pose(scheme_design, [pmax, 0, 0])
+    v = paper("ws.max_radial")
+    rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False,
+                           rod_max.lateral * 1e3,
+                           float(np.hypot(*sch_max.tip[:2])) * 1e3))
+
+    rod_413 = _rod_pose(rod_design, [p413, 0, 0])
+    sch_413 = _paper_pose(scheme_design, [p413, 0, 0])
+    v = paper("fig18.deflection_r")
+    rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False,
+                           rod_413.deflection * 1e3, float(sch_413.deflection) * 1e3))
+    v = paper("fig18.force_r")
+    rows.append(HeldOutRow(v.key, "equilibrium force, R at 413 kPa", v.unit, v.value,
+                           v.source, False, rod_413.forces[0], float(sch_413.forces[0])))
+
+    # Eq. (15): the plane of bending for R 413 + G 689 kPa (Fig. 18).
+    rod_18 = _rod_pose(rod_design, [p413, p100, 0])
+    sch_18 = _paper_pose(scheme_design, [p413, p100, 0])
+    u = np.stack([np.cos(rod_design.muscle_angles), np.sin(rod_design.muscle_angles)], axis=1)
+    v = paper("fig18.angle")
+    rows.append(HeldOutRow(v.key, v.label + " (R 413, G 689 kPa)", v.unit, v.value, v.source,
+                           False, _angle_to_j(u.T @ np.array(rod_18.forces)),
+                           math.degrees(float(sch_18.bending_plane_angle_to_j))))
+
+    # Fig. 21: the hexagon spanned by the single-muscle reaches; its R-G corner
+    # against the tip reached with R and G both at the largest pressure.
+    rod_g = _rod_pose(rod_design, [0, pmax, 0])
+    sch_g = _paper_pose(scheme_design, [0, pmax, 0])
+    rod_rg = _rod_pose(rod_design, [pmax, pmax, 0])
+    sch_rg = _paper_pose(scheme_design, [pmax, pmax, 0])
+    rows.append(HeldOutRow(
+        "ws.hexagon_corner", "R+G corner reached at 827 kPa, % of the hexagon's "
+        "A_R e_R + A_G e_G", "%", 100.0, "section 5.1, Fig. 21 (the workspace is that hexagon)",
+        False, _hexagon_ratio([rod_max.tip, rod_g.tip], rod_rg.tip),
+        _hexagon_ratio([sch_max.tip, sch_g.tip], sch_rg.tip)))
+
+    # Section 5.3: the largest lateral tip force, measured.
+    from ..calibrate.guided_arc import blocked_tip_force
+
+    v = paper("ws.tip_force")
+    blocked = float(scheme_law.force(scheme_design.muscle, pmax * 1e3,
+                                     scheme_design.muscle.length))
+    rows.append(HeldOutRow(v.key, v.label + " (827 kPa)", v.unit, v.value, v.source, False,
+                           blocked_tip_force(rod_design, pmax * 1e3),
+                           blocked * scheme_design.muscle_offset / scheme_design.beam_length))
+
+    # Section 2: a hemisphere section of radius 45 mm: the farthest tip from the base.
+    pairs = ([pmax, 0, 0], [0, pmax, 0], [0, 0, pmax], [pmax, pmax, 0], [0, pmax, pmax],
+             [pmax, 0, pmax])
+    rod_far = max(float(np.linalg.norm(_rod_pose(rod_design, p).tip)) for p in pairs)
+    sch_far = max(float(np.linalg.norm(_paper_pose(scheme_design, p).tip)) for p in pairs)
+    v = paper("ws.hemisphere")
+    rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False, rod_far * 1e3,
+                           sch_far * 1e3))
+    return tuple(rows)
+
+
+def format_held_out(rows) -> str:
+    """The table as fixed-width text (the terminal and docs/reproduction.md)."""
+    head = (f"{'':3} {'figure':<58} {'unit':>5} {'paper':>7} {'rod':>8} {'err':>7} "
+            f"{'paper-scheme':>12} {'err':>7}")
+    lines = [head]
+    for r in rows:
+        mark = "fit" if r.fitted else "out"
+        what = r.what if len(r.what) <= 58 else r.what[:57] + "~"
+        lines.append(f"{mark:3} {what:<58} {r.unit:>5} {r.paper:>7.4g} {r.rod:>8.4g} "
+                     f"{r.error('rod'):>+7.3g} {r.paper_scheme:>12.4g} "
+                     f"{r.error('paper'):>+7.3g}")
+    lines.append("fit: the physical preset was calibrated on it; out: held out. "
+                 "err = model - paper.")
+    return "\n".join(lines)
