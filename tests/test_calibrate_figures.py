@@ -1,4 +1,4 @@
-"""Stated figures as calibration data, the guided arc, and a fit with known truth."""
+"""Stated figures as calibration data (tip figures on the rod model) and a fit with known truth."""
 
 import math
 from importlib import resources
@@ -8,7 +8,6 @@ import pytest
 
 from softcath.calibrate import calibrate, load_data
 from softcath.calibrate.figures import Figure, FigureTable, load_figures, predict_figure
-from softcath.calibrate.guided_arc import blocked_tip_force, guided_arc
 from softcath.design import PAPER_SCHEME
 from softcath.errors import InputError
 from softcath.mpam import get_model
@@ -41,40 +40,6 @@ def test_bending_figure_is_the_cantilever_closed_form():
     # Section 4: EI = F L^3 / 3 d over the 50 mm end-effector, so 0.1 N gives 15 mm back.
     fig = Figure("bending_deflection", 15.0, 1.5, "section 4", force_n=0.1)
     assert predict_figure(PAPER_SCHEME, fig, LAW) == pytest.approx(15.0, rel=1e-12)
-
-
-def test_guided_arc_single_muscle_is_the_closed_form():
-    pose = guided_arc(DESIGN, [689.4e3, 0.0, 0.0])
-    assert pose.converged
-    a, ei, length = DESIGN.muscle_offset, DESIGN.flexural_rigidity, DESIGN.backbone_length
-    kappa = float(np.linalg.norm(pose.curvature))
-    # Passive muscles G and B pull back a little; R's tension alone is the closed form
-    # kappa = a |sum F_i u_i| / EI (guided tendon, constant moment).
-    u = np.stack([np.cos(DESIGN.muscle_angles), np.sin(DESIGN.muscle_angles)], axis=1)
-    resultant = a * np.linalg.norm(u.T @ np.array(pose.forces))
-    assert kappa * ei == pytest.approx(resultant, rel=1e-9)
-    # R's path on the arc: L (1 - a kappa . u_R); its force is the law's at that length.
-    lr = DESIGN.muscle.length * (1 - a * float(pose.curvature @ u[0]))
-    assert pose.lengths[0] == pytest.approx(lr, rel=1e-12)
-    assert pose.forces[0] == pytest.approx(float(LAW.force(DESIGN.muscle, 689.4e3, lr)),
-                                           rel=1e-9)
-    # Tip of an arc: lateral (1 - cos kL)/k, axial sin(kL)/k.
-    th = kappa * length
-    assert pose.lateral == pytest.approx((1 - math.cos(th)) / kappa, rel=1e-12)
-    assert pose.tip[2] == pytest.approx(math.sin(th) / kappa, rel=1e-12)
-
-
-def test_guided_arc_equal_pressures_120_degrees_apart_do_not_bend():
-    sym = DESIGN.replace(muscle_angles=tuple(math.radians(v) for v in (0.0, 120.0, 240.0)))
-    pose = guided_arc(sym, [600e3, 600e3, 600e3])
-    assert pose.converged and pose.lateral < 1e-9
-
-
-def test_blocked_tip_force_small_deflection_beam():
-    # Ft = 3 M / 2L with M = a F (tip held on the axis): below the muscle held straight.
-    ft = blocked_tip_force(DESIGN, 827e3)
-    f_straight = float(LAW.force(DESIGN.muscle, 827e3, DESIGN.muscle.length))
-    assert 0 < ft < 1.5 * DESIGN.muscle_offset * f_straight / DESIGN.backbone_length
 
 
 def test_fit_recovers_known_truth(tmp_path):

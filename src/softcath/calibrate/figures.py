@@ -18,11 +18,12 @@ Kinds of figure (``kind`` in the file), and how the model predicts each:
 ``bending_deflection``    mm      cantilever tip deflection under ``force_n`` at the
                                   tip of the end-effector, F L^3 / 3 EI (section 4)
 ``tip_deflection``        mm      distance of the backbone tip from the un-actuated
-                                  tip at ``pressures_kpa`` (R, G, B), on the guided
-                                  backbone (:mod:`.guided_arc`)
+                                  tip at ``pressures_kpa`` (R, G, B), on the rod
+                                  backbone (guided tendons, ``--model rod``)
 ``tip_lateral``           mm      distance of the tip from the un-actuated axis
-``blocked_tip_force``     N       lateral tip force that holds the tip on the axis,
-                                  one muscle at ``pressure_kpa`` (section 5.3)
+``blocked_tip_force``     N       lateral force on the catheter tip that holds it on
+                                  the axis, one muscle at ``pressure_kpa`` (section
+                                  5.3; :func:`softcath.kinematics.contact.blocked_tip_force`)
 ========================  ======  ===============================================
 
 File layout (TOML, ``.toml``): one ``[[figure]]`` table per figure with
@@ -186,12 +187,20 @@ def _free_stiffness(law, muscle, p_pa: float) -> float:
     return float((f[1] - f[0]) / (2 * h))
 
 
+def rod_pose(design: EndEffectorDesign, pressures_pa, law_name: str | None = None):
+    """The rod model's reference pose (:mod:`softcath.kinematics.models`, ``"rod"``)."""
+    from ..kinematics.models import get_backbone_model
+
+    return get_backbone_model("rod", mpam_model=law_name).pose(
+        design, np.asarray(pressures_pa, dtype=float), fast=False, polylines=False)
+
+
 def predict_figure(design: EndEffectorDesign, figure: Figure, law=None) -> float:
     """The design's value of ``figure`` in the figure's unit (module doc)."""
     from ..mpam import get_model
-    from .guided_arc import blocked_tip_force, guided_arc
 
     law = get_model(design.muscle.law) if law is None else law
+    name = getattr(law, "name", None)
     muscle = design.muscle
     scale = FIGURE_KINDS[figure.kind][1]
     if figure.kind == "free_contraction":
@@ -201,10 +210,12 @@ def predict_figure(design: EndEffectorDesign, figure: Figure, law=None) -> float
     elif figure.kind == "bending_deflection":
         si = figure.force_n * design.beam_length ** 3 / (3.0 * design.flexural_rigidity)
     elif figure.kind in ("tip_deflection", "tip_lateral"):
-        pose = guided_arc(design, [v * 1e3 for v in figure.pressures_kpa],
-                          model=getattr(law, "name", None))
-        si = pose.deflection if figure.kind == "tip_deflection" else pose.lateral
+        pose = rod_pose(design, [v * 1e3 for v in figure.pressures_kpa], name)
+        si = float(pose.deflection) if figure.kind == "tip_deflection" else \
+            float(np.hypot(*np.asarray(pose.tip)[:2]))
     else:
-        si = blocked_tip_force(design, figure.pressure_kpa * 1e3,
-                               model=getattr(law, "name", None))
+        from ..kinematics.contact import blocked_tip_force
+
+        si = blocked_tip_force(design, [figure.pressure_kpa * 1e3, 0.0, 0.0],
+                               mpam_model=name).blocked_force_n
     return si / scale

@@ -572,8 +572,8 @@ def _held_out_section(rod_design: EndEffectorDesign) -> tuple[Section, tuple]:
     intro = ("The physical preset (paper_prototype: the muscles inside the 8 mm body, the "
              "braid-energy MPAM law inside the braid's virtual-work bound, no friction) is "
              "calibrated on five figures the paper measured and judged on the rest. 'rod' is "
-             "the guided backbone with that design (each MPAM a tendon guided by the outer "
-             "spring: the arc kappa = a |sum F u| / EI); 'paper-scheme' is eq. (10) and the "
+             "the Cosserat rod with that design (each MPAM a tendon guided by the outer "
+             "spring, --model rod); 'paper-scheme' is eq. (10) and the "
              "section 4 iteration with the values that reproduce Table 1 (paper_scheme: "
              "a = 4.5 mm, braid friction). Error = model - paper. docs/reproduction.md says "
              "why each figure that is missed is missed.")

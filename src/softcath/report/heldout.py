@@ -6,11 +6,10 @@ Robotics (JMR-19-1015). The physical preset is calibrated on five figures the
 paper MEASURED (``data/calibration/paper_figures.toml``); every other figure
 is held out, and this table says how far each model lands from each:
 
-* ``rod``: the guided backbone (each MPAM a tendon guided at offset ``a``,
-  its tension the MPAM law's force at its path length: the arc
-  kappa = a |sum F_i u_i| / EI of :mod:`softcath.calibrate.guided_arc`) with
-  the physical design (``paper_prototype``: a inside the body, the
-  braid-energy law, no friction);
+* ``rod``: the Cosserat rod of the inner spring with each MPAM a tendon
+  guided at offset ``a``, its tension the MPAM law's force at its path length
+  (``softcath.kinematics.models``, ``--model rod``), with the physical design
+  (``paper_prototype``: a inside the body, the braid-energy law, no friction);
 * ``paper``: the paper's scheme (eq. (10) and the iteration of section 4,
   :func:`softcath.kinematics.solve_pose`) with the values it needs to
   reproduce Table 1 (``paper_scheme``: a = 4.5 mm, braid friction).
@@ -62,9 +61,9 @@ def _paper_pose(design: EndEffectorDesign, p_kpa):
 
 
 def _rod_pose(design: EndEffectorDesign, p_kpa):
-    from ..calibrate.guided_arc import guided_arc
+    from ..calibrate.figures import rod_pose
 
-    return guided_arc(design, np.asarray(p_kpa, dtype=float) * 1e3)
+    return rod_pose(design, np.asarray(p_kpa, dtype=float) * 1e3)
 
 
 def _angle_to_j(direction) -> float:
@@ -110,19 +109,23 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     # --- held out
     rod_max = _rod_pose(rod_design, [pmax, 0, 0])
     sch_max = _paper_pose(scheme_design, [pmax, 0, 0])
+    # Fig. 20 measures the catheter's tip, which the rod carries on its rigid tip
+    # link (section 4.1: the holder extends the tip to 55 mm); the paper's scheme
+    # has only the 45 mm backbone.
     v = paper("ws.max_radial")
-    rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False,
-                           rod_max.lateral * 1e3,
+    cath = rod_max.catheter_tip if rod_max.catheter_tip is not None else rod_max.tip
+    rows.append(HeldOutRow(v.key, v.label + " (rod: catheter tip)", v.unit, v.value, v.source,
+                           False, float(np.hypot(*np.asarray(cath)[:2])) * 1e3,
                            float(np.hypot(*sch_max.tip[:2])) * 1e3))
 
     rod_413 = _rod_pose(rod_design, [p413, 0, 0])
     sch_413 = _paper_pose(scheme_design, [p413, 0, 0])
     v = paper("fig18.deflection_r")
     rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False,
-                           rod_413.deflection * 1e3, float(sch_413.deflection) * 1e3))
+                           float(rod_413.deflection) * 1e3, float(sch_413.deflection) * 1e3))
     v = paper("fig18.force_r")
     rows.append(HeldOutRow(v.key, "equilibrium force, R at 413 kPa", v.unit, v.value,
-                           v.source, False, rod_413.forces[0], float(sch_413.forces[0])))
+                           v.source, False, float(rod_413.forces[0]), float(sch_413.forces[0])))
 
     # Eq. (15): the plane of bending for R 413 + G 689 kPa (Fig. 18).
     rod_18 = _rod_pose(rod_design, [p413, p100, 0])
@@ -130,7 +133,7 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     u = np.stack([np.cos(rod_design.muscle_angles), np.sin(rod_design.muscle_angles)], axis=1)
     v = paper("fig18.angle")
     rows.append(HeldOutRow(v.key, v.label + " (R 413, G 689 kPa)", v.unit, v.value, v.source,
-                           False, _angle_to_j(u.T @ np.array(rod_18.forces)),
+                           False, _angle_to_j(u.T @ np.asarray(rod_18.forces)),
                            math.degrees(float(sch_18.bending_plane_angle_to_j))))
 
     # Fig. 21: the hexagon spanned by the single-muscle reaches; its R-G corner
@@ -145,14 +148,14 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
         False, _hexagon_ratio([rod_max.tip, rod_g.tip], rod_rg.tip),
         _hexagon_ratio([sch_max.tip, sch_g.tip], sch_rg.tip)))
 
-    # Section 5.3: the largest lateral tip force, measured.
-    from ..calibrate.guided_arc import blocked_tip_force
+    # Section 5.3: the largest lateral tip force, measured (on the catheter tip).
+    from ..kinematics.contact import blocked_tip_force
 
     v = paper("ws.tip_force")
     blocked = float(scheme_law.force(scheme_design.muscle, pmax * 1e3,
                                      scheme_design.muscle.length))
     rows.append(HeldOutRow(v.key, v.label + " (827 kPa)", v.unit, v.value, v.source, False,
-                           blocked_tip_force(rod_design, pmax * 1e3),
+                           blocked_tip_force(rod_design, [pmax * 1e3, 0.0, 0.0]).blocked_force_n,
                            blocked * scheme_design.muscle_offset / scheme_design.beam_length))
 
     # Section 2: a hemisphere section of radius 45 mm: the farthest tip from the base.
