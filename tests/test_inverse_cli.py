@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from softcath import PAPER_PROTOTYPE
+from softcath import PAPER_PROTOTYPE, PAPER_SCHEME
 from softcath.cli import main
 from softcath.inverse import solve as solve_mod
 from softcath.inverse.cache import design_key
@@ -23,7 +23,10 @@ from support.inverse import fake_solver
 @pytest.fixture(autouse=True)
 def fake(monkeypatch):
     solver = fake_solver()
-    monkeypatch.setitem(solve_mod._SOLVERS, design_key(PAPER_PROTOTYPE), solver)
+    # Without --design the paper model runs on the paper_scheme preset, the rod on
+    # paper_prototype: the stand-in answers for both.
+    for design in (PAPER_PROTOTYPE, PAPER_SCHEME):
+        monkeypatch.setitem(solve_mod._SOLVERS, design_key(design), solver)
     return solver
 
 
