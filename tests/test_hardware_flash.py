@@ -147,11 +147,11 @@ def test_a_reset_mid_session_holds_everything_vented_until_the_operator_resets(f
     backend.auto_heartbeat = True
     in_boot, back_s = _ride_out_a_reset(backend, cause)
     assert back_s is not None, "the firmware never came back"
-    # the host went silent QUIET_S (50 ms) after the last telemetry frame, which
-    # came up to one telemetry period (10 ms) before the reset: at most the
-    # set-point frames of those 60 ms, 7 of 13 bytes at one per 10 ms, reached
+    # the host went silent QUIET_S (100 ms) after the last telemetry frame,
+    # which came up to one telemetry period (10 ms) before the reset: at most the
+    # set-point frames of those 110 ms, 12 of 13 bytes at one per 10 ms, reached
     # the bootloader (which then takes its time-out before starting the firmware)
-    assert in_boot <= 7 * 13
+    assert in_boot <= 12 * 13
     # the firmware is back; the host holds it vented while the loop still asks
     # for 300 kPa, and says why
     for _ in range(30):

@@ -45,7 +45,10 @@ def _doctor(args) -> Output:
             raise InputError("--fault breaks the simulated plant: it needs --backend simavr")
         from ..hardware.linked import SerialBackend
 
-        backend = SerialBackend(design, args.backend.partition(":")[2], baudrate=args.baud)
+        port = args.backend.partition(":")[2]
+        if not port:
+            raise InputError("--backend serial needs a port: serial:/dev/ttyACM0")
+        backend = SerialBackend(design, port, baudrate=args.baud)
     else:
         raise InputError(f"--backend {args.backend!r}: the doctor needs simavr or serial:PORT")
     try:

@@ -45,8 +45,14 @@ def add_hil_flash(inner) -> None:
 
 
 def _flash(args) -> Output:
+    from pathlib import Path
+
+    from ..errors import InputError
     from ..hardware.flash import firmware_hex, flash
 
+    if not Path(args.port).exists():  # before the build
+        raise InputError(f"serial port {args.port} does not exist; is the board plugged in? "
+                         "(ls /dev/ttyACM* /dev/ttyUSB*)")
     hex_path = firmware_hex(args.baud)
     result = flash(args.port, hex_path)
     data = {**result.to_dict(), "baud": args.baud}

@@ -53,8 +53,9 @@ ESTOP_RESEND_S = 0.02
 #: then it returns and the assertion goes on (``estop_unconfirmed`` in the faults).
 ESTOP_WAIT_S = 0.3
 #: No frame from the device for this long and it counts as quiet (rebooting,
-#: maybe in its bootloader): five telemetry periods.
-QUIET_S = 0.05
+#: maybe in its bootloader): ten telemetry periods, so that a busy host or a USB
+#: adapter's latency timer (16 ms on FTDI) is not taken for a reboot.
+QUIET_S = 0.1
 #: How often the keeper thread checks an asserted E-stop, s.
 _KEEP_PERIOD_S = 0.005
 #: Heartbeat period while nothing is pressurised, s (the firmware's timeout is 240 ms).
@@ -328,7 +329,15 @@ class SerialBackend(LinkedBackend):
 
 
 def open_serial(design: EndEffectorDesign, arg: str) -> SerialBackend:
-    """The ``serial:PORT`` back-end of :func:`~softcath.hardware.backend.open_backend`."""
-    if not arg:
+    """The ``serial:PORT`` back-end of :func:`~softcath.hardware.backend.open_backend`;
+    ``serial:PORT@115200`` for firmware built with the fallback link rate."""
+    port, _, rate = arg.partition("@")
+    if not port:
         raise InputError("the serial back-end needs a port: serial:/dev/ttyACM0")
-    return SerialBackend(design, arg)
+    baud = DEFAULT_BAUD
+    if rate:
+        if rate not in ("500000", "115200"):
+            raise InputError(f"link rate {rate!r} in serial:{arg}: the firmware offers 500000 "
+                             "(default) or 115200 (built with make BAUD=115200)")
+        baud = int(rate)
+    return SerialBackend(design, port, baudrate=baud)
