@@ -264,6 +264,25 @@ def test_bad_websocket_messages_get_an_error_and_the_link_lives(teleop, text):
     assert teleop.http.get("/api/state").json()["step"] >= 0
 
 
+def test_websocket_connections_are_bounded(teleop):
+    import contextlib
+
+    from websockets.exceptions import ConnectionClosed
+
+    from softcath.app.server import MAX_WS_CLIENTS
+
+    with contextlib.ExitStack() as stack:
+        for _ in range(MAX_WS_CLIENTS):
+            ws = stack.enter_context(teleop.ws())
+            json.loads(ws.recv(timeout=10))  # hello: served
+        with teleop.ws() as extra:
+            with pytest.raises(ConnectionClosed) as info:
+                extra.recv(timeout=10)
+            assert info.value.rcvd is not None and info.value.rcvd.code == 1013
+    with teleop.ws() as ws:  # a place again once they have gone
+        wait_for(lambda: json.loads(ws.recv(timeout=10))["type"] in ("hello", "state"))
+
+
 def test_an_oversized_websocket_message_closes_only_that_connection(teleop):
     from websockets.exceptions import ConnectionClosed
 
@@ -486,3 +505,49 @@ def test_the_page_shows_what_the_backend_reports():
         wait_for(lambda: s.state()["estop"] and not s.state()["estop_pending"], timeout=5)
     finally:
         s.stop()
+
+
+# ---------------------------------------------------------------------- small parts
+
+def test_the_listening_socket_sets_tcp_nodelay():
+    # Without it every keep-alive reply waited ~40 ms for the client's delayed ACK.
+    from softcath.app.server import bind_socket
+
+    sock = bind_socket("127.0.0.1", 0)
+    try:
+        assert sock.proto == socket.IPPROTO_TCP  # asyncio sets NODELAY only on these
+        assert sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY)
+        client = socket.create_connection(sock.getsockname(), timeout=5)
+        accepted, _ = sock.accept()
+        with client, accepted:
+            assert accepted.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY)
+    finally:
+        sock.close()
+
+
+def test_the_printed_address_encodes_the_token():
+    from urllib.parse import parse_qs, urlsplit
+
+    from softcath.app.server import bind_socket, url_of
+
+    sock = bind_socket("127.0.0.1", 0)
+    try:
+        url = url_of(sock, "127.0.0.1", TOKEN)
+    finally:
+        sock.close()
+    parts = urlsplit(url)
+    assert parts.fragment == "" and parse_qs(parts.query) == {"token": [TOKEN]}
+
+
+def test_every_session_is_what_the_server_needs():
+    # create_app takes a Session (a Protocol): the live session, the same in its own
+    # process, and a replay all have every member of it.
+    from softcath.app.control_process import SessionProcess
+    from softcath.app.replay import ReplaySession
+    from softcath.app.session import Session, TeleopSession
+
+    members = [m for m in vars(Session) if not m.startswith("_")]
+    assert {"state", "stick", "estop", "reset", "heartbeat"} <= set(members)
+    for cls in (TeleopSession, SessionProcess, ReplaySession):
+        missing = [m for m in members if m != "mode" and not callable(getattr(cls, m, None))]
+        assert not missing and isinstance(getattr(cls, "mode", None), str), (cls, missing)

@@ -56,7 +56,7 @@ from .session import Session
 __all__ = ["create_app", "Broadcaster", "StickCommand", "TargetCommand", "ReplayCommand",
            "is_loopback", "bind_socket", "ServerThread", "serve", "TOKEN_COOKIE",
            "DEFAULT_STREAM_HZ", "MAX_BODY_BYTES", "MAX_WS_MESSAGE_BYTES", "COMMAND_RATE_HZ",
-           "COMMAND_BURST", "ECHO_CHARS"]
+           "COMMAND_BURST", "ECHO_CHARS", "MAX_WS_CLIENTS"]
 
 #: Frames a second streamed to each page; the page draws at its own rate (>= 30 fps).
 DEFAULT_STREAM_HZ = 60.0
@@ -75,6 +75,8 @@ COMMAND_RATE_HZ = 250.0
 COMMAND_BURST = 50
 #: The most characters of a refused value that an error message repeats.
 ECHO_CHARS = 40
+#: WebSocket connections served at once (pages, tabs, monitors); more are closed (1013).
+MAX_WS_CLIENTS = 32
 
 _STICK = Annotated[int, Field(strict=True, ge=-512, le=512,
                               description="stick units, -512..512 (paper, section 5.2)")]
@@ -676,6 +678,11 @@ def create_app(session: Session, *, token: str | None = None,
     @app.websocket("/ws")
     async def ws_endpoint(ws: WebSocket) -> None:
         await ws.accept()
+        if len(broadcaster.clients) >= MAX_WS_CLIENTS:
+            # Each client costs a frame 60 times a second: a bound, so that a runaway
+            # script opening connections cannot slow the pages that matter.
+            await ws.close(code=1013, reason=f"more than {MAX_WS_CLIENTS} connections")
+            return
         client = _Client(ws)
         commands = _WsCommands(session, ws)
         sender: asyncio.Task | None = None
