@@ -14,8 +14,11 @@
   exact solve at 2,000 random triples of the pressure cube (a quarter with
   one muscle off, a quarter with two off).
 
-The MPAM law is the braid-energy law (``softcath.mpam.braid_energy``), the
-energy-consistent law of the physical prototype; ``law=`` names another.
+The MPAM law is the ideal braid (closed form, energy-consistent): the table's
+evaluation costs the same for any law, while its build time and accuracy
+depend on the law (the braid-energy law, solved point by point and with a
+kink at its critical pressure, takes minutes to tabulate and reaches
+0.057 mm; docs/kinematics.md section 4); ``law=`` names another.
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from ..design import PAPER_PROTOTYPE, EndEffectorDesign
 __all__ = ["run"]
 
 
-def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "braid-energy",
+def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
         check: int = 2000) -> dict:
     """Measure the figures listed in the module docstring."""
     from .rod import arc_pose, solve_rod, solve_uniform
