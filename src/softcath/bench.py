@@ -68,8 +68,8 @@ def machine_info() -> dict[str, Any]:
 #: Seconds each group took on the shared 2-core development machine under load
 #: (2026-12-16, one process per group); the first estimate before a run has
 #: been timed here. Afterwards the last run's times (:func:`group_estimates`) are used.
-TYPICAL_S: dict[str, float] = {"mpam": 7, "fk": 137, "ik": 19, "loop": 110, "sweep": 38,
-                               "hil": 36, "vision": 208}
+TYPICAL_S: dict[str, float] = {"mpam": 7, "fk": 137, "fk_rod": 60, "ik": 19, "loop": 110,
+                               "sweep": 38, "hil": 36, "vision": 208}
 
 _TIMES_FILE = "bench-times.json"
 
