@@ -311,3 +311,21 @@ def test_stick_and_trace_take_the_rod(capsys, tmp_path):
     assert t["all_converged"] and len(t["points"]) == 8
     # points inside what the muscles reach (>= 137 kPa once used) are met to 0.1 mm
     assert all(p["error_mm"] < 0.1 for p in t["points"] if not p["clamped"])
+
+
+def test_workspace_cli_on_the_rod(capsys, tmp_path):
+    from softcath.design import save_design
+
+    path = tmp_path / "d.toml"
+    save_design(D, path)
+    assert main(["workspace", "--model", "rod", "--design", str(path), "--samples", "6",
+                 "--json"]) == 0
+    w = json.loads(capsys.readouterr().out)
+    assert w["model"] == "rod" and w["converged"] and len(w["hexagon_mm"]) == 6
+    # each muscle alone at 827 kPa reaches the same distance, along its own angle
+    reach = np.array(list(w["A_mm"].values()))
+    assert_allclose(reach, reach[0], rtol=1e-9)
+    assert_allclose(list(w["directions_deg"].values()),
+                    np.degrees(np.angle(np.exp(1j * np.asarray(D.muscle_angles)))), atol=1e-6)
+    one = uniform_result(D, solve_uniform(D, [[827 * KPA, 0, 0]]), single=True)
+    assert reach[0] == pytest.approx(np.hypot(*one.tip[:2]) * 1e3, abs=0.05)
