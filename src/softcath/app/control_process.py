@@ -51,8 +51,10 @@ from .session import STALE_AFTER_S, check_stick_command, check_target_mm
 
 __all__ = ["SessionSpec", "SessionProcess", "PUBLISH_HZ", "ControlProcessError"]
 
-#: The most state messages a second the child sends (each loop step at 200 Hz).
-PUBLISH_HZ = 250.0
+#: The most state messages a second the child sends: above the page's 60 frames a
+#: second, and half the loop's 200 Hz, since each message wakes a thread in the server
+#: that takes the server's interpreter lock (a state is at most 10 ms old).
+PUBLISH_HZ = 100.0
 
 #: Commands kept waiting for the child at most (E-stop and reset are never dropped).
 _QUEUE_LIMIT = 256
