@@ -11,7 +11,7 @@ pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcat
 httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
 playwright = pytest.importorskip("playwright.sync_api")
 
-from support.app import chromium_args, live_server, make_session, wait_for  # noqa: E402
+from support.app import chromium, live_server, make_session, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.browser
 
@@ -20,11 +20,8 @@ READY = "() => !!(window.softcath && window.softcath.state && window.softcath.st
 
 @pytest.fixture(scope="module")
 def browser():
-    exe, args = chromium_args()
-    with playwright.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=exe, args=args)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -21,7 +21,7 @@ httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
 from softcath import PAPER_PROTOTYPE
 from softcath.app.session import TeleopSession
 from softcath.hardware import FirstOrderBackend
-from support.app import chromium_args, live_server, make_session, wait_for
+from support.app import chromium, live_server, make_session, wait_for
 
 pytestmark = pytest.mark.browser
 
@@ -48,11 +48,8 @@ class LinkBackend(FirstOrderBackend):
 
 @pytest.fixture(scope="module")
 def browser():
-    exe, args = chromium_args()
-    with playwright.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=exe, args=args)
+    with chromium() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

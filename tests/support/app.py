@@ -21,7 +21,8 @@ from softcath.hardware import FirstOrderBackend
 
 from .loop import shared_solver
 
-__all__ = ["make_session", "live_server", "chromium_args", "wait_for", "real_chain_available"]
+__all__ = ["make_session", "live_server", "chromium_args", "chromium", "wait_for",
+           "real_chain_available"]
 
 #: Debian's chromium with the flags it needs to run headless as root in a container
 #: (no sandbox, no GPU, no background network traffic).
@@ -66,6 +67,19 @@ def chromium_args():
     if exe is None:
         pytest.skip("Debian's chromium is not installed (scripts/setup-system.sh installs it)")
     return exe, CHROMIUM_ARGS
+
+
+@contextlib.contextmanager
+def chromium():
+    """Debian's chromium launched through Playwright (skip when either is missing)."""
+    sync_api = pytest.importorskip("playwright.sync_api")
+    exe, args = chromium_args()
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=exe, args=args)
+        try:
+            yield browser
+        finally:
+            browser.close()
 
 
 def wait_for(predicate, timeout: float = 10.0, interval: float = 0.02):
