@@ -144,3 +144,32 @@ def test_link_chip_not_left_ok_when_the_server_is_gone(browser):
         assert "bad" in chip.get_attribute("class")
     finally:
         ctx.close()
+
+
+def test_3d_axes_are_not_in_the_muscles_colours(browser, server):
+    ctx, page = open_page(browser, server)
+    try:
+        wait_for(lambda: page.evaluate("() => window.softcath.framesDrawn > 5"))
+        # The colour of the canvas along the x and y axes, 60-80 % of the way out (the
+        # grid lines and muscles are elsewhere there): neutral grey, not red or green.
+        colours = page.evaluate("""() => {
+          const v = window.softcath.view, c = document.getElementById('view3d');
+          const ctx = c.getContext('2d'), R = (v.design ? v.design.backbone_length_mm : 45) * 0.75;
+          const out = [];
+          for (const dir of [[1, 0], [0, 1]]) {
+            let best = [0, 0, 0], sat = -1;
+            for (let f = 0.6; f <= 0.8; f += 0.02) {
+              const p = v.project([dir[0] * R * f, dir[1] * R * f, 0]);
+              const d = ctx.getImageData(Math.round(p[0]), Math.round(p[1]), 1, 1).data;
+              const s = Math.max(d[0], d[1], d[2]);
+              if (s > sat) { sat = s; best = [d[0], d[1], d[2]]; }
+            }
+            out.push(best);
+          }
+          return out;
+        }""")
+        for r, g, b in colours:
+            assert max(r, g, b) > 80  # the axis was found
+            assert max(r, g, b) - min(r, g, b) < 40, (r, g, b)  # grey: not #a33 / #3a3
+    finally:
+        ctx.close()
