@@ -151,9 +151,9 @@ class _Child:
                 return  # the parent is gone; the main thread vents and stops
             except Exception:  # noqa: BLE001 - publishing must not end on one bad state
                 self.command_errors += 1
-            rest = gap - (time.monotonic() - t0)
-            if rest > 0:
-                time.sleep(rest)
+            # Always some sleep: at real-time priority a thread that never sleeps would
+            # keep a processor from everyone else.
+            time.sleep(max(gap - (time.monotonic() - t0), gap / 2))
 
     def run(self) -> None:
         try:
