@@ -14,17 +14,30 @@ FPS = 60.0
 DT = 1.0 / FPS
 
 
-def _device(ctl: ServoController, gain, offset_m=(0.0, 0.0)):
-    """A device whose front-view tip is a linear distortion of the model's: y = A x + c."""
+def _device(ctl: ServoController, gain, offset_m=(0.0, 0.0), lag_s=0.05):
+    """A device whose front-view tip is a linear distortion of the model's, y = A x + c, at
+    pressures that follow the set-points with a first-order lag (the simulator's "lag"
+    pneumatics, tau = 50 ms, docs/hardware.md)."""
     A = np.asarray(gain, float)
     c = np.asarray(offset_m, float)
+    state = {"p": np.zeros(3)}
 
-    def tip(p):
-        if np.count_nonzero(p) == 0:
+    def tip(p_set):
+        a = np.exp(-DT / lag_s) if lag_s > 0 else 0.0
+        state["p"] = p_set + (state["p"] - p_set) * a
+        p = state["p"]
+        if np.all(p < 1.0):
             return np.zeros(2)
-        return A @ ctl.model_xy(p) + c
+        return A @ ctl.model_xy(np.where(p < 1.0, 0.0, p)) + c
 
     return tip
+
+
+def _settle_error(tip, cmds, target, frames=60):
+    """The tip's distance from the target once the last set-points have been held a while."""
+    for _ in range(frames):
+        y = tip(cmds[-1].pressures_pa)
+    return float(np.linalg.norm(y - target))
 
 
 def _run(ctl, tip, frames, t0=0.0, measure=True):
@@ -53,14 +66,27 @@ def test_converges_on_a_distorted_device_and_open_loop_does_not(solver):
     for closed in (True, False):
         ctl = ServoController(PAPER_SCHEME, solver=solver, closed_loop=closed)
         ctl.set_target(target)
-        cmds = _run(ctl, _device(ctl, A), 120)
-        err = np.linalg.norm(_device(ctl, A)(cmds[-1].pressures_pa) - target)
+        dev = _device(ctl, A)
+        cmds = _run(ctl, dev, 120)
+        err = _settle_error(dev, cmds, target)
         if closed:
             assert err < 1e-5, err
             assert cmds[-1].mode == "closed_loop"
         else:
             assert err > 1e-3, err  # |1.3 R - I| |t| is about 2.6 mm
             assert cmds[-1].mode == "open_loop"
+
+
+@pytest.mark.parametrize("lag_s", [0.025, 0.1])
+def test_converges_when_the_pneumatics_are_faster_or_slower_than_assumed(solver, lag_s):
+    # the predictor assumes 50 ms; half or twice that must still converge (a device with
+    # no lag at all makes the predictor count motion twice: docs/closed-loop.md)
+    ctl = ServoController(PAPER_PROTOTYPE, solver=solver)
+    target = np.array([-5e-3, 6e-3])
+    ctl.set_target(target)
+    dev = _device(ctl, 1.25 * np.eye(2), lag_s=lag_s)
+    cmds = _run(ctl, dev, 150)
+    assert _settle_error(dev, cmds, target) < 1e-5
 
 
 def test_pressures_stay_within_bounds_and_unreachable_target_does_not_wind_up(solver):
@@ -94,17 +120,20 @@ def test_pressures_stay_within_bounds_and_unreachable_target_does_not_wind_up(so
     ref = _run(fresh, _device(fresh, 0.6 * np.eye(2)), 90)
 
     def frames_to(cmds):
-        errs = [np.linalg.norm(weak(c.pressures_pa) - near) for c in cmds]
+        errs = [np.linalg.norm(c.error_m) if c.error_m is not None else 1.0 for c in cmds]
         return next(k for k, e in enumerate(errs) if e < 0.1e-3)
 
-    assert frames_to(after) <= frames_to(ref) + 15
+    # the reference travels from the far target to the near one at max_speed_m_s first;
+    # a wound-up integral would add its own unwinding on top of that
+    ramp = np.linalg.norm(far - near) / ctl.settings.max_speed_m_s * FPS
+    assert frames_to(after) <= ramp + frames_to(ref) + 15
 
 
 def test_rate_limit_bounds_every_step(solver):
     settings = ServoSettings(max_rate_kpa_per_s=2000.0)
     ctl = ServoController(PAPER_SCHEME, settings, solver=solver)
     ctl.set_target([8e-3, -6e-3])
-    cmds = _run(ctl, _device(ctl, np.eye(2)), 60)
+    cmds = _run(ctl, _device(ctl, np.eye(2)), 90)
     p = np.array([np.zeros(3)] + [c.pressures_pa for c in cmds])
     steps = np.abs(np.diff(p, axis=0)).max(axis=1)
     assert steps.max() <= 2000e3 * DT + 1e-6  # 33.3 kPa a frame at 60 fps
@@ -136,7 +165,7 @@ def test_lost_tracking_holds_then_follows_open_loop_then_recovers(solver):
     # seen again: closed loop, and the error goes away
     back = _run(ctl, dev, 120, t0=140 * DT)
     assert back[-1].mode == "closed_loop"
-    assert np.linalg.norm(dev(back[-1].pressures_pa) - new) < 1e-5
+    assert _settle_error(dev, back, new) < 1e-5
 
 
 def test_rest_vents_and_bad_settings_are_refused(solver):

@@ -28,6 +28,7 @@ BENCHMARKS: dict[str, str] = {
     "hil": "softcath.hardware.bench:run",
     "vision": "softcath.vision.bench:run",
     "app": "softcath.app.bench:run",
+    "servo": "softcath.sim.bench:run",
 }
 
 

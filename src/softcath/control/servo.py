@@ -6,12 +6,22 @@ about 9 deg at the farthest reach on its prototype (section 5.3). Section 6
 names the remedy, "model-based control strategies". :class:`ServoController`
 is one:
 
+* **Reference**: a new target is approached along a straight line at no
+  more than ``max_speed_m_s`` (60 mm/s): what a mismatched model gets wrong
+  about the motion still under way (speed times the pneumatics' lag) is what
+  overshoots, so the speed bounds the overshoot. A path slower than that is
+  followed as it is.
 * **Feed-forward**: the model-based inverse kinematics of the *nominal*
-  design (:class:`softcath.inverse.IKSolver`) at the target, led by the
-  target's velocity times ``lead_s`` (the pneumatics' lag).
-* **Feedback**: the measured front-view error ``e = target - measured``
-  (each measurement compared with the target of the moment its frame was
-  exposed) moves the *aim point* of the inverse kinematics:
+  design (:class:`softcath.inverse.IKSolver`) at the reference, led by its
+  velocity times ``lead_s`` (the pneumatics' lag).
+* **Feedback**: the measured front-view error ``e = reference - predicted``
+  moves the *aim point* of the inverse kinematics. ``predicted`` is the
+  measurement plus the model's motion still to come (a Smith predictor:
+  the model's tip at the set-points sent, minus the model's tip at the
+  pressures the transducers read when the frame was exposed, or without
+  them the set-points through a ``lag_s`` first-order lag), so the camera's
+  frame of latency and the pneumatics' lag do not
+  make the loop push on what is already under way:
   ``aim = target + b + kp e`` with the integral ``b += ki e dt``. The inverse
   kinematics turns the aim into pressures, so a correction ``da`` costs
   ``dp = J^-1 da``, J the model's Jacobian (front-view mm per kPa of the
@@ -46,6 +56,7 @@ All in SI (m, Pa, s); the settings read in the units their names carry.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field, replace
 
@@ -67,20 +78,32 @@ class ServoSettings:
     """Gains and limits of :class:`ServoController`."""
 
     #: share of the measured error added to the aim at once (1)
-    kp: float = 0.3
+    kp: float = 0.1
     #: integral gain, 1/s (the error's share added per second)
-    ki_per_s: float = 10.0
+    ki_per_s: float = 8.0
     #: the fastest a set-point may move, kPa/s (0 -> 827 kPa in about 0.2 s)
     max_rate_kpa_per_s: float = 4000.0
     #: frames without a measurement before the controller holds and falls back
     lost_frames: int = 3
     #: the target is led by its velocity times this (the pneumatics' lag), s
     lead_s: float = 0.05
+    #: the tip is led to a new target no faster than this, m/s: the model's error
+    #: on the motion still under way (pneumatic lag times speed) is what overshoots
+    max_speed_m_s: float = 0.06
     #: targets moving faster than this are steps, not paths: no lead, m/s
-    max_lead_speed_m_s: float = 0.05
+    max_lead_speed_m_s: float = 0.07
     #: a target this close to the axis is rest: every muscle vented (as the
     #: thumb-stick's dead zone, section 5.2), the integral left alone, m
     rest_radius_m: float = 0.2e-3
+    #: predict where the tip is going (a Smith predictor): the measurement plus the
+    #: model's motion still to come from the set-points already sent, through a
+    #: first-order lag of ``lag_s`` for the pneumatics
+    predictor: bool = True
+    #: the pneumatics' time constant the predictor assumes, s (docs/hardware.md: ~50 ms)
+    lag_s: float = 0.05
+    #: a set-point this far from its transducer's reading is in transit: the error
+    #: waits (needs the readings, ``update(pressures_pa=...)``), kPa
+    transit_kpa: float = 30.0
     #: "none" or "rls" (module docstring)
     correction: str = "none"
     #: RLS forgetting factor per measurement
@@ -95,8 +118,11 @@ class ServoSettings:
             raise InputError(f"lost_frames = {self.lost_frames!r} must be a whole number "
                              "in [0, 1000]")
         check_range("lead_s", self.lead_s, "s", 0.0, 1.0)
+        check_range("max_speed_m_s", self.max_speed_m_s, "m/s", 0.0, 10.0, low_open=True)
         check_range("max_lead_speed_m_s", self.max_lead_speed_m_s, "m/s", 0.0, 10.0)
         check_range("rest_radius_m", self.rest_radius_m, "m", 0.0, 5e-3)
+        check_range("lag_s", self.lag_s, "s", 0.0, 1.0, low_open=True)
+        check_range("transit_kpa", self.transit_kpa, "kPa", 0.0, 1000.0, low_open=True)
         check_choice("correction", self.correction, CORRECTIONS)
         check_range("rls_forgetting", self.rls_forgetting, "", 0.9, 1.0)
 
@@ -192,6 +218,7 @@ class ServoController:
     def reset(self) -> None:
         """Back to rest: target at the centre, all muscles vented, integral cleared."""
         self.target = np.zeros(2)
+        self.reference = np.zeros(2)  # the target as the tip is led to it (max_speed_m_s)
         self.integral = np.zeros(2)
         self.pressures = np.zeros(3)
         self.safe_pressures = np.zeros(3)
@@ -200,32 +227,25 @@ class ServoController:
         self._targets: deque = deque(maxlen=64)  # (time, target) for delayed measurements
         self._target_at_loss: np.ndarray | None = None
         self._velocity = np.zeros(2)
+        self._lagged = np.zeros(3)            # the set-points through the assumed lag
+        self._model_history: deque = deque(maxlen=64)  # (time, model tip of _lagged)
 
     # ------------------------------------------------------------ inputs
     def set_target(self, target_m, time_s: float | None = None) -> None:
-        """The front-view target (x, y), m."""
+        """The front-view target (x, y), m. ``time_s`` is accepted for the record only."""
         t = check_finite("target", target_m, "m").reshape(-1)
         if t.shape != (2,):
             raise InputError(f"a target is (x, y) in mm; got {t.size} numbers")
-        if time_s is not None and self._targets:
-            t_prev, x_prev = self._targets[-1]
-            if time_s > t_prev:
-                v = (t - x_prev) / (time_s - t_prev)
-                # a path is led by its velocity; a jump (a step, a click) is not a path
-                fast = np.linalg.norm(v) > self.settings.max_lead_speed_m_s
-                self._velocity = np.zeros(2) if fast else v
         self.target = t.astype(float)
-        if time_s is not None:
-            self._targets.append((float(time_s), self.target.copy()))
 
     def set_closed_loop(self, on: bool) -> None:
         self.closed_loop = bool(on)
 
     def target_at(self, time_s: float | None) -> np.ndarray:
-        """The target in force at ``time_s`` (for a measurement of a frame exposed then)."""
+        """The reference in force at ``time_s`` (for a measurement of a frame exposed then)."""
         if time_s is None or not self._targets:
-            return self.target
-        best = self.target
+            return self.reference
+        best = self._targets[0][1]
         for t, x in self._targets:
             if t <= time_s + 1e-9:
                 best = x
@@ -273,21 +293,60 @@ class ServoController:
             J[:, col] = (self.model_xy(up) - self.model_xy(down)) / ((up[k] - down[k]) / 1e3)
         return J * 1e3
 
+    def _move_reference(self, dt: float) -> None:
+        """Lead the reference toward the target at no more than ``max_speed_m_s``."""
+        s = self.settings
+        before = self.reference
+        step = self.target - before
+        dist = float(np.linalg.norm(step))
+        reach = s.max_speed_m_s * dt
+        self.reference = self.target.copy() if dist <= reach else before + step * (reach / dist)
+        v = (self.reference - before) / dt if dt > 0 else np.zeros(2)
+        # a path is led by its velocity; a jump (a step, a click) is not a path
+        self._velocity = v if np.linalg.norm(v) <= s.max_lead_speed_m_s else np.zeros(2)
+
+    def _predicted(self, measured: np.ndarray, seen_at: float) -> np.ndarray:
+        """Where the measured tip is going: plus the model's motion still to come."""
+        if not self.settings.predictor or not self._model_history:
+            return measured
+        then = self._model_history[0][1]
+        for t, xy in self._model_history:
+            if t <= seen_at + 1e-9:
+                then = xy
+            else:
+                break
+        return measured + (self.model_xy(self.pressures) - then)
+
     # ------------------------------------------------------------ the update
-    def update(self, time_s: float, measured_m=None, measured_at_s: float | None = None
-               ) -> ServoCommand:
+    def update(self, time_s: float, measured_m=None, measured_at_s: float | None = None,
+               pressures_pa=None) -> ServoCommand:
         """One control step at ``time_s`` with the latest measurement (or None).
 
         ``measured_at_s`` is when the measured frame was exposed (it is
         compared with the target of that moment); default ``time_s``.
+        ``pressures_pa`` are the transducers' readings now, if the back-end has
+        them: the predictor then uses them instead of its assumed lag (the
+        pneumatics are not first order: a line vents far more slowly near
+        atmospheric pressure than it fills).
         """
         s = self.settings
         dt = 0.0 if self._time is None else max(0.0, time_s - self._time)
         self._time = time_s
         flags = []
+        self._move_reference(dt)
+        self._targets.append((time_s, self.reference.copy()))
         y = None
         if measured_m is not None:
             y = check_finite("measured tip", measured_m, "m").reshape(2)
+        read = None if pressures_pa is None else np.asarray(pressures_pa, float).reshape(3)
+        if s.predictor:
+            if read is not None and np.all(np.isfinite(read)):  # NaN: no reading yet
+                self._lagged = np.clip(read, 0.0, self.design.max_pressure)
+                # below the first working pressure the tables do not reach: treat as off
+                self._lagged[self._lagged < 0.5 * self.design.min_working_pressure] = 0.0
+            elif dt > 0:
+                self._lagged += (self.pressures - self._lagged) * (1 - math.exp(-dt / s.lag_s))
+            self._model_history.append((time_s, self.model_xy(self._lagged)))
         err = None
         if y is None:
             self.lost += 1
@@ -295,13 +354,14 @@ class ServoController:
         else:
             self.lost = 0
             self._target_at_loss = None
-            err = self.target_at(measured_at_s if measured_at_s is not None else time_s) - y
+            seen_at = measured_at_s if measured_at_s is not None else time_s
+            err = self.target_at(seen_at) - self._predicted(y, seen_at)
             if self._rls is not None:
                 self._rls.update(self.model_xy(self.pressures), y)
         lost = self.lost > s.lost_frames
         if lost and self._target_at_loss is None:
             self._target_at_loss = self.target.copy()
-        lead = self.target + self._velocity * s.lead_s
+        lead = self.reference + self._velocity * s.lead_s
         if not self.closed_loop:
             mode = "open_loop"
         elif lost:
@@ -311,7 +371,14 @@ class ServoController:
         else:
             mode = "closed_loop"
         integral_before = self.integral.copy()
-        if mode == "closed_loop" and err is not None:
+        # while a muscle's pressure is still far from its set-point (switching on or
+        # off, venting slowly near atmospheric) the tip is between two poses the model
+        # does not describe well: the error is not acted on until the pneumatics arrive
+        transit = (read is not None and np.all(np.isfinite(read))
+                   and float(np.abs(read - self.pressures).max()) > s.transit_kpa * 1e3)
+        if transit:
+            flags.append("in_transit")
+        if mode == "closed_loop" and err is not None and not transit:
             self.integral = self.integral + s.ki_per_s * dt * err
             aim = lead + self.integral + s.kp * err
         elif mode == "closed_loop":
@@ -322,11 +389,11 @@ class ServoController:
             model_aim = self._rls.invert(aim)
             if model_aim is not None:
                 aim = model_aim
-        at_rest = float(np.linalg.norm(self.target)) <= s.rest_radius_m
+        at_rest = float(np.linalg.norm(self.reference)) <= s.rest_radius_m
         if at_rest:
             self.integral = integral_before
             wanted, reached, clamped = np.zeros(3), np.zeros(2), False
-            aim = self.target.copy()
+            aim = self.reference.copy()
         elif mode == "hold":
             wanted = self.safe_pressures.copy()
             reached = aim

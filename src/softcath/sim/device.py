@@ -213,6 +213,11 @@ class SimulatedDevice:
             self._pneu.advance(dt)
 
     @property
+    def measured_pressures_pa(self) -> np.ndarray:
+        """What the pressure back-end reports (the transducers, through the firmware)."""
+        return np.asarray(self._pneu.backend.read().measured_pa, float)
+
+    @property
     def pressures_pa(self) -> np.ndarray:
         """The muscles' true line pressures now (Pa; ground truth)."""
         return self._pneu.true_pa()
@@ -220,7 +225,9 @@ class SimulatedDevice:
     def pose(self, pressures_pa=None) -> tuple[np.ndarray, np.ndarray]:
         """Tip (3,) and backbone (n, 3), m, at ``pressures_pa`` (default: now)."""
         p = self.pressures_pa if pressures_pa is None else np.asarray(pressures_pa, float)
-        p = np.round(p, 1)  # 0.1 Pa: the same pose for a line that has settled
+        # 0.1 Pa: the same pose for a line that has settled; the pressure controller may
+        # overshoot 827 kPa by a fraction of a kPa, beyond which the mechanics are not posed
+        p = np.clip(np.round(p, 1), 0.0, self.design.max_pressure)
         key = p.tobytes()
         if key != self._pose_key:
             self._pose = self._pose_fn(self.design, p)
