@@ -81,7 +81,7 @@ def test_converges_on_a_distorted_device_and_open_loop_does_not(solver):
 def test_converges_when_the_pneumatics_are_faster_or_slower_than_assumed(solver, lag_s):
     # the predictor assumes 50 ms; half or twice that must still converge (a device with
     # no lag at all makes the predictor count motion twice: docs/closed-loop.md)
-    ctl = ServoController(PAPER_PROTOTYPE, solver=solver)
+    ctl = ServoController(PAPER_SCHEME, solver=solver)
     target = np.array([-5e-3, 6e-3])
     ctl.set_target(target)
     dev = _device(ctl, 1.25 * np.eye(2), lag_s=lag_s)

@@ -25,6 +25,9 @@ def add_device_args(p) -> None:
                    "(default 0)")
     p.add_argument("--device-design", metavar="FILE", default=None,
                    help="the device's own design TOML instead of a drawn mismatch")
+    p.add_argument("--device-model", choices=["paper", "rod"], default="paper",
+                   help="the backbone model the simulated device runs on (the controller "
+                        "keeps the paper's; default paper)")
     p.add_argument("--camera", choices=["endoscope", "stereo"], default="endoscope",
                    help="what measures the tip (default: the endoscope's own camera)")
     p.add_argument("--pneumatics", choices=["plant", "lag"], default="plant",
@@ -57,9 +60,10 @@ def _devices(args, design):
     def make():
         return SimulatedDevice(device_design, pneumatics=args.pneumatics, camera=args.camera,
                                fps=fps, noise_sigma=args.noise, blur_sigma_px=args.blur_px,
-                               seed=args.seed)
+                               seed=args.seed, model=args.device_model)
 
-    info.update({"camera": args.camera, "pneumatics": args.pneumatics, "fps": fps,
+    info.update({"model": args.device_model, "camera": args.camera,
+                 "pneumatics": args.pneumatics, "fps": fps,
                  "noise_levels": args.noise, "blur_px": args.blur_px})
     return device_design, info, make
 

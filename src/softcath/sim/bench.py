@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from ..design import PAPER_PROTOTYPE
+from ..design import PAPER_SCHEME
 
 __all__ = ["run", "MISMATCH_PCT"]
 
@@ -60,7 +60,7 @@ def _tracker_figures() -> dict:
     cam = endoscope_camera()
     frames = []
     for k, p in enumerate(np.linspace(300e3, 700e3, 8)):
-        pose = solve_pose(PAPER_PROTOTYPE, [p, 0.0, 0.6 * p])
+        pose = solve_pose(PAPER_SCHEME, [p, 0.0, 0.6 * p])
         frames.append(degrade(render_view(cam, pose.backbone, Scene(tube=False)),
                               noise_sigma=5.0, blur_sigma_px=1.0, seed=k))
     tracker = TipTracker(cam)
@@ -84,13 +84,13 @@ def step_figures(pneumatics: str = _PNEUMATICS, progress=None) -> tuple[dict, li
     from .closed_loop import seeded_targets, servo_step
     from .mismatch import draw_mismatch
 
-    solver = get_solver(PAPER_PROTOTYPE)
-    device = draw_mismatch(PAPER_PROTOTYPE, MISMATCH_PCT, seed=0).design
+    solver = get_solver(PAPER_SCHEME)
+    device = draw_mismatch(PAPER_SCHEME, MISMATCH_PCT, seed=0).design
     rows, compute = [], []
     targets = seeded_targets(solver.workspace, 12, seed=0)
     for k, target in enumerate(targets):
         with _device(device, k, pneumatics) as dev:
-            r = servo_step(PAPER_PROTOTYPE, dev, target, solver=solver)
+            r = servo_step(PAPER_SCHEME, dev, target, solver=solver)
         rows.append(r)
         compute.extend(r.record.control_ms[1:])
         if progress:
@@ -102,9 +102,9 @@ def step_figures(pneumatics: str = _PNEUMATICS, progress=None) -> tuple[dict, li
     for seed in range(6):
         ang = math.radians(37.0 + 60.0 * seed)
         target = 10e-3 * np.array([math.cos(ang), math.sin(ang)])
-        design = draw_mismatch(PAPER_PROTOTYPE, MISMATCH_PCT, seed=seed).design
+        design = draw_mismatch(PAPER_SCHEME, MISMATCH_PCT, seed=seed).design
         with _device(design, seed, pneumatics) as dev:
-            s = servo_step(PAPER_PROTOTYPE, dev, target, solver=solver)
+            s = servo_step(PAPER_SCHEME, dev, target, solver=solver)
         steps.append(s)
         compute.extend(s.record.control_ms[1:])
         if progress:
@@ -133,9 +133,9 @@ def hidden_figures(pneumatics: str = _PNEUMATICS) -> dict:
     from .closed_loop import servo_step
     from .mismatch import draw_mismatch
 
-    design = draw_mismatch(PAPER_PROTOTYPE, MISMATCH_PCT, seed=5).design
+    design = draw_mismatch(PAPER_SCHEME, MISMATCH_PCT, seed=5).design
     with _device(design, 5, pneumatics) as dev:
-        r = servo_step(PAPER_PROTOTYPE, dev, [7e-3, 3e-3], duration_s=2.0, hide=(0.8, 1.3))
+        r = servo_step(PAPER_SCHEME, dev, [7e-3, 3e-3], duration_s=2.0, hide=(0.8, 1.3))
     rec = r.record
     hidden = (rec.time_s > 0.9) & (rec.time_s < 1.3)
     held = rec.setpoints_pa[hidden]
@@ -153,11 +153,11 @@ def path_figures(pneumatics: str = _PNEUMATICS, plots: str | None = None,
     from .closed_loop import servo_path
     from .mismatch import draw_mismatch
 
-    ws = get_solver(PAPER_PROTOTYPE).workspace
-    design = draw_mismatch(PAPER_PROTOTYPE, MISMATCH_PCT, seed=0).design
+    ws = get_solver(PAPER_SCHEME).workspace
+    design = draw_mismatch(PAPER_SCHEME, MISMATCH_PCT, seed=0).design
     out = {}
     for shape, pts in (("line", default_line(ws)), ("circle", default_circle(ws))):
-        r = servo_path(PAPER_PROTOTYPE, lambda: _device(design, 0, pneumatics), pts, shape,
+        r = servo_path(PAPER_SCHEME, lambda: _device(design, 0, pneumatics), pts, shape,
                        closed=shape == "circle")
         out[f"servo_{shape}_rms_error_mm"] = r.rms_error_m * 1e3
         out[f"servo_{shape}_max_error_mm"] = r.max_error_m * 1e3

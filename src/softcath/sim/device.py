@@ -7,9 +7,10 @@ parameters (usually a :func:`~softcath.sim.mismatch.draw_mismatch` of the
 design); the controller is given only the nominal design.
 
 * **Mechanics**: the pose at the muscles' *true* line pressures (not the
-  transducer readings), from the forward model named by ``model``
-  (``"paper"``: :func:`softcath.kinematics.solve_pose`, the paper's section-4
-  model with the resultant-moment combination). The tip follows the
+  transducer readings), from the backbone model named by ``model``
+  (:mod:`softcath.kinematics.models`: ``"paper"``, the paper's section-4
+  scheme, or ``"rod"``, the Cosserat rod with guided tendons), so the device
+  can run on a different mechanics than the controller's model. The tip follows the
   pressure without mechanical dynamics of its own: the catheter is light and
   over-damped next to the pneumatics' 50 ms (an assumption; no figure of the
   paper gives the end-effector's own response).
@@ -42,12 +43,15 @@ from ..design import EndEffectorDesign
 from ..errors import InputError, check_choice, check_range
 
 __all__ = ["SimulatedDevice", "DeviceFrame", "endoscope_camera", "stereo_cameras",
-           "PNEUMATICS", "CAMERAS", "DEVICE_MODELS", "device_pose_fn"]
+           "PNEUMATICS", "CAMERAS", "device_pose_fn"]
 
 PNEUMATICS = ("plant", "lag")
 CAMERAS = ("endoscope", "stereo")
-#: Forward models a device can run on (the controller keeps its own).
-DEVICE_MODELS = ("paper",)
+
+def _device_models() -> tuple[str, ...]:
+    from ..kinematics.models import BACKBONE_MODELS
+
+    return tuple(BACKBONE_MODELS)
 
 
 def endoscope_camera(image_size: tuple[int, int] = (320, 320), fov_deg: float = 110.0):
@@ -76,13 +80,16 @@ def stereo_cameras(image_size: tuple[int, int] = (640, 480)):
 
 
 def device_pose_fn(model: str) -> Callable[[EndEffectorDesign, np.ndarray], tuple]:
-    """``(design, pressures_pa) -> (tip (3,), backbone (n, 3))`` of the named forward model."""
-    check_choice("device model", model, DEVICE_MODELS)
-    from ..kinematics import solve_pose
+    """``(design, pressures_pa) -> (tip (3,), backbone (n, 3))`` of the backbone model named
+    (:data:`softcath.kinematics.models.BACKBONE_MODELS`: ``"paper"``, ``"rod"``)."""
+    check_choice("device model", model, _device_models())
+    from ..kinematics.models import get_backbone_model
+
+    backbone_model = get_backbone_model(model)
 
     def pose(design: EndEffectorDesign, p: np.ndarray):
-        res = solve_pose(design, p)
-        return np.asarray(res.tip, float), np.asarray(res.backbone, float)
+        res = backbone_model.pose(design, p)
+        return np.asarray(res.tip, float).reshape(3), np.asarray(res.backbone, float)
 
     return pose
 
@@ -156,7 +163,8 @@ class SimulatedDevice:
         blur_sigma_px: optical blur, pixels (the vision tests use 1).
         latency_frames: frames between exposure and delivery (1: a frame late).
         seed: seeds the image noise and the transducers.
-        model: the forward model the device runs on (:data:`DEVICE_MODELS`).
+        model: the backbone model the device runs on (``"paper"``, ``"rod"``; the
+            controller keeps its own inverse kinematics of the paper's model).
     """
 
     def __init__(self, design: EndEffectorDesign, *, pneumatics: str = "plant",

@@ -11,7 +11,7 @@ model. :func:`draw_mismatch` makes such a device, reproducibly: with
 * the free contraction at the design's maximum pressure is scaled the same
   way (through the initial gap ``delta`` of eq. (3)-(4), the one parameter
   that sets it without touching the braid's geometry; the gap is found by a
-  root search on the MPAM model the kinematics uses);
+  root search on the design's own MPAM law, the one the kinematics uses);
 * each muscle's direction (R 307.5, G 219, B 75 deg, section 4) is turned by
   an angle drawn from [-5, +5] deg (``pct / 3`` degrees).
 
@@ -76,7 +76,7 @@ def free_contraction(design: EndEffectorDesign) -> float:
     from ..kinematics.equilibrium import default_model_name
     from ..mpam import get_model
 
-    model = get_model(default_model_name())
+    model = get_model(default_model_name(design))
     return float(model.contraction(design.muscle, design.max_pressure, 0.0))
 
 
