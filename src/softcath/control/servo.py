@@ -18,11 +18,10 @@ is one:
   moves the *aim point* of the inverse kinematics. ``predicted`` is the
   measurement plus the model's motion still to come (a Smith predictor:
   the model's tip at the set-points sent, minus the model's tip at the
-  pressures the transducers read when the frame was exposed, or without
-  them the set-points through a ``lag_s`` first-order lag), so the camera's
-  frame of latency and the pneumatics' lag do not
+  set-points through a ``lag_s`` first-order lag at the moment the frame was
+  exposed), so the camera's frame of latency and the pneumatics' lag do not
   make the loop push on what is already under way:
-  ``aim = target + b + kp e`` with the integral ``b += ki e dt``. The inverse
+  ``aim = reference + b + kp e`` with the integral ``b += ki e dt``. The inverse
   kinematics turns the aim into pressures, so a correction ``da`` costs
   ``dp = J^-1 da``, J the model's Jacobian (front-view mm per kPa of the
   sector's two pressures, :meth:`ServoController.jacobian_mm_per_kpa`) - the
@@ -101,9 +100,6 @@ class ServoSettings:
     predictor: bool = True
     #: the pneumatics' time constant the predictor assumes, s (docs/hardware.md: ~50 ms)
     lag_s: float = 0.05
-    #: a set-point this far from its transducer's reading is in transit: the error
-    #: waits (needs the readings, ``update(pressures_pa=...)``), kPa
-    transit_kpa: float = 30.0
     #: "none" or "rls" (module docstring)
     correction: str = "none"
     #: RLS forgetting factor per measurement
@@ -122,7 +118,6 @@ class ServoSettings:
         check_range("max_lead_speed_m_s", self.max_lead_speed_m_s, "m/s", 0.0, 10.0)
         check_range("rest_radius_m", self.rest_radius_m, "m", 0.0, 5e-3)
         check_range("lag_s", self.lag_s, "s", 0.0, 1.0, low_open=True)
-        check_range("transit_kpa", self.transit_kpa, "kPa", 0.0, 1000.0, low_open=True)
         check_choice("correction", self.correction, CORRECTIONS)
         check_range("rls_forgetting", self.rls_forgetting, "", 0.9, 1.0)
 
@@ -318,16 +313,12 @@ class ServoController:
         return measured + (self.model_xy(self.pressures) - then)
 
     # ------------------------------------------------------------ the update
-    def update(self, time_s: float, measured_m=None, measured_at_s: float | None = None,
-               pressures_pa=None) -> ServoCommand:
+    def update(self, time_s: float, measured_m=None, measured_at_s: float | None = None
+               ) -> ServoCommand:
         """One control step at ``time_s`` with the latest measurement (or None).
 
         ``measured_at_s`` is when the measured frame was exposed (it is
         compared with the target of that moment); default ``time_s``.
-        ``pressures_pa`` are the transducers' readings now, if the back-end has
-        them: the predictor then uses them instead of its assumed lag (the
-        pneumatics are not first order: a line vents far more slowly near
-        atmospheric pressure than it fills).
         """
         s = self.settings
         dt = 0.0 if self._time is None else max(0.0, time_s - self._time)
@@ -338,13 +329,8 @@ class ServoController:
         y = None
         if measured_m is not None:
             y = check_finite("measured tip", measured_m, "m").reshape(2)
-        read = None if pressures_pa is None else np.asarray(pressures_pa, float).reshape(3)
         if s.predictor:
-            if read is not None and np.all(np.isfinite(read)):  # NaN: no reading yet
-                self._lagged = np.clip(read, 0.0, self.design.max_pressure)
-                # below the first working pressure the tables do not reach: treat as off
-                self._lagged[self._lagged < 0.5 * self.design.min_working_pressure] = 0.0
-            elif dt > 0:
+            if dt > 0:
                 self._lagged += (self.pressures - self._lagged) * (1 - math.exp(-dt / s.lag_s))
             self._model_history.append((time_s, self.model_xy(self._lagged)))
         err = None
@@ -371,14 +357,7 @@ class ServoController:
         else:
             mode = "closed_loop"
         integral_before = self.integral.copy()
-        # while a muscle's pressure is still far from its set-point (switching on or
-        # off, venting slowly near atmospheric) the tip is between two poses the model
-        # does not describe well: the error is not acted on until the pneumatics arrive
-        transit = (read is not None and np.all(np.isfinite(read))
-                   and float(np.abs(read - self.pressures).max()) > s.transit_kpa * 1e3)
-        if transit:
-            flags.append("in_transit")
-        if mode == "closed_loop" and err is not None and not transit:
+        if mode == "closed_loop" and err is not None:
             self.integral = self.integral + s.ki_per_s * dt * err
             aim = lead + self.integral + s.kp * err
         elif mode == "closed_loop":

@@ -221,11 +221,6 @@ class SimulatedDevice:
             self._pneu.advance(dt)
 
     @property
-    def measured_pressures_pa(self) -> np.ndarray:
-        """What the pressure back-end reports (the transducers, through the firmware)."""
-        return np.asarray(self._pneu.backend.read().measured_pa, float)
-
-    @property
     def pressures_pa(self) -> np.ndarray:
         """The muscles' true line pressures now (Pa; ground truth)."""
         return self._pneu.true_pa()
