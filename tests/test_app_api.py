@@ -72,10 +72,17 @@ def test_stick_moves_setpoints_and_tip(client):
     # Once the simulator's pressures (time constant 20 ms) have reached the set-points,
     # the shown tip is where the stand-in forward model puts it: on the point aimed at
     # (the stand-in inverts exactly), to the page's 1 um rounding.
+    # The pose is computed in the loop's slack, a few steps behind the measured pressures
+    # on a busy machine: wait for it to catch up (a stale pose never gets there).
+    aimed = np.asarray(ik.reached_m) * 1e3
     wait_for(lambda: np.allclose(state(client)["measured_kpa"], ik.pressures_pa / 1e3,
-                                 atol=0.01), timeout=5.0)
-    st = settle(client, 5)
-    np.testing.assert_allclose(st["tip_mm"][:2], np.asarray(ik.reached_m) * 1e3, atol=0.01)
+                                 atol=0.01), timeout=10.0)
+    seen = []
+    try:
+        wait_for(lambda: (seen.append(state(client)["tip_mm"][:2]) or
+                          np.allclose(seen[-1], aimed, atol=0.01)), timeout=10.0)
+    finally:
+        np.testing.assert_allclose(seen[-1], aimed, atol=0.01)
 
 
 def test_target_and_clamp(client):
