@@ -8,6 +8,8 @@ image the bootloader wrote, booted through that bootloader.
 
 from __future__ import annotations
 
+import importlib.util
+
 import pytest
 
 from softcath import PAPER_PROTOTYPE
@@ -22,6 +24,8 @@ def _missing() -> str | None:
     why = toolchain_missing() or avrdude_missing()
     if why:
         return why
+    if importlib.util.find_spec("serial") is None:
+        return "the link needs pyserial: pip install 'softcath[hardware]'"
     try:
         find_bootloader()
     except Exception as exc:  # BackendError naming the package
