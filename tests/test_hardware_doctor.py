@@ -56,6 +56,9 @@ def test_an_unplugged_transducer_is_named():
     assert "transducer G at rest" in failed
     assert "unplugged" in failed["transducer G at rest"].look_at
     assert "A1" in failed["transducer G at rest"].look_at
+    # the firmware's sensor trip vents every muscle: nothing else is blamed
+    assert set(failed) == {"transducer G at rest"}
+    assert _by_name(report)["valves of R"].verdict == "skip"
 
 
 def test_a_leaking_muscle_is_named():

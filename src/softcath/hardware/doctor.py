@@ -406,6 +406,19 @@ def run_doctor(backend, *, injected: str | None = None, progress=None) -> Doctor
     rest = _at_rest(s)
     checks += rest
     sensors_ok = [c.ok for c in rest]
+    if not all(sensors_ok):
+        # a transducer out of its band trips the firmware's sensor fault, which
+        # vents every muscle: nothing can be pressurised until it is fixed
+        bad = ", ".join(m for m, ok in zip(MUSCLE_NAMES, sensors_ok, strict=True) if not ok)
+        why = (f"not run: with transducer {bad} failing the firmware vents every muscle "
+               "(its sensor trip); fix that first")
+        names = [f"valves of {m}" for m in MUSCLE_NAMES] + ["leak at 300 kPa"] + \
+            [f"over-pressure trip {m}" for m in MUSCLE_NAMES]
+        checks += [Check(n, "skip", "-", look_at=why) for n in names]
+        say("watchdog")
+        checks.append(_watchdog(s))
+        s.fresh()
+        return DoctorReport(backend.name, checks, injected)
     for i, name in enumerate(MUSCLE_NAMES):
         say(f"valves of {name}")
         checks.append(_valve(s, i, sensors_ok))
