@@ -67,10 +67,12 @@ def machine_info() -> dict[str, Any]:
 
 
 #: Seconds each group took on the shared 2-core development machine under load
-#: (2026-12-16, one process per group); the first estimate before a run has
-#: been timed here. Afterwards the last run's times (:func:`group_estimates`) are used.
+#: (2026-12-16, one process per group; servo on a quiet machine): the first estimate
+#: before a run has been timed here. Afterwards the last run's times
+#: (:func:`group_estimates`) are used.
 TYPICAL_S: dict[str, float] = {"mpam": 7, "fk": 137, "fk_rod": 60, "ik": 19, "loop": 110,
-                               "sweep": 38, "hil": 36, "vision": 208, "app": 75}
+                               "sweep": 38, "hil": 36, "vision": 208, "app": 75,
+                               "servo": 150}
 
 _TIMES_FILE = "bench-times.json"
 

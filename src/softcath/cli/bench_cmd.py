@@ -29,13 +29,22 @@ def _bench(args) -> Output:
                              f"{', '.join(BENCHMARKS)}")
     chosen = [g for g in BENCHMARKS if not groups or g in groups]
     est = group_estimates()
+    # A group that has never run here and has no typical time gets no made-up estimate.
+    unknown = [g for g in chosen if g not in est]
+    total = _duration(sum(est[g] for g in chosen if g in est))
+    if unknown:
+        total += f" plus {', '.join(unknown)} (no estimate yet)"
     say = sys.stderr.write
     say(f"bench: {len(chosen)} group{'s' if len(chosen) > 1 else ''} "
-        f"({', '.join(chosen)}), about {_duration(sum(est[g] for g in chosen))} on this "
+        f"({', '.join(chosen)}), about {total} on this "
         "machine" + ("; --only GROUP,... runs fewer" if not groups else "") + "\n")
+
+    def about(g: str) -> str:
+        return f"about {_duration(est[g])}" if g in est else "no estimate yet"
+
     figures = run_benchmarks(
         groups,
-        progress=lambda g, k, n: say(f"bench: [{k}/{n}] {g} (about {_duration(est[g])})...\n"),
+        progress=lambda g, k, n: say(f"bench: [{k}/{n}] {g} ({about(g)})...\n"),
         done=lambda g, s: say(f"bench:       {g} took {_duration(s)}\n"))
     data = dict(figures)
     data["machine"] = machine_info()
