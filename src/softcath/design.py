@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError, check_writable_path, format_interval
-from .fileio import write_private_text
+from .fileio import read_text, write_private_text
 from .units import KPA, MM, MPA
 
 __all__ = [
@@ -435,13 +435,7 @@ def dumps_toml(data: dict[str, dict[str, Any]], header: str = "") -> str:
 def load_design(path: str | Path) -> EndEffectorDesign:
     """Read a design TOML file (see ``presets/paper_prototype.toml`` for the layout)."""
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read design file {str(p)!r}: {exc.strerror}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"design file {str(p)!r} is not UTF-8 text (byte {exc.start}); "
-                         "TOML files must be UTF-8") from None
+    text = read_text(p, "design file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -46,6 +46,21 @@ def write_private_text(path: str | Path, text: str, mode: int = PRIVATE) -> None
         raise InputError(f"cannot write {str(path)!r}: {exc.strerror}") from None
 
 
+def read_text(path: str | Path, what: str, encoding: str = "utf-8") -> str:
+    """The text of a user's file; a missing, unreadable or non-UTF-8 file is one InputError.
+
+    ``what`` names the file in the message (``"design file"``); ``encoding`` may be
+    ``"utf-8-sig"`` for files that spreadsheets save with a byte-order mark.
+    """
+    p = Path(path)
+    try:
+        return p.read_text(encoding=encoding)
+    except OSError as exc:
+        raise InputError(f"cannot read {what} {str(p)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{what} {str(p)!r} is not UTF-8 text (byte {exc.start})") from None
+
+
 def is_sqlite_file(path: str | Path) -> bool:
     """True when ``path`` is a file that starts with SQLite's header."""
     try:

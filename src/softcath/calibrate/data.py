@@ -44,6 +44,7 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES, EndEffectorDesign
 from ..errors import InputError
+from ..fileio import read_text
 
 __all__ = [
     "MuscleTable",
@@ -183,12 +184,7 @@ def load_csv(path: str | Path) -> Dataset:
     """
     p = Path(path)
     where = str(p)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise InputError(f"cannot read data file {where!r}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"data file {where!r} is not a UTF-8 text (CSV) file") from None
+    text = read_text(p, "data file", encoding="utf-8-sig")
     lines = [(n, line) for n, line in enumerate(text.splitlines(), start=1)
              if line.strip() and not line.lstrip().startswith("#")]
     if not lines:

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import InputError
+from ..fileio import read_text
 
 __all__ = ["FIGURE_KINDS", "Figure", "FigureTable", "load_figures", "predict_figure",
            "KINEMATIC_KINDS"]
@@ -120,12 +121,7 @@ def _number(entry: dict, key: str, where: str, k: int, *, low=None) -> float:
 
 
 def _read_toml(p: Path) -> dict:
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read figure file {str(p)!r}: {exc.strerror}") from None
-    except UnicodeDecodeError:
-        raise InputError(f"figure file {str(p)!r} is not a UTF-8 text (TOML) file") from None
+    text = read_text(p, "figure file")
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
