@@ -446,18 +446,35 @@ def test_corrupt_files_give_one_line_not_a_traceback(tmp_path, capsys, case, goo
         assert str(db) in str(exc)
 
 
+def _step_leaf_pages(db: Path) -> list[int]:
+    """Page numbers of the ``steps`` table's leaves (SQLite's dbstat table)."""
+    conn = sqlite3.connect(db)
+    try:
+        return [r[0] for r in conn.execute("SELECT pageno FROM dbstat WHERE name = 'steps' "
+                                           "AND pagetype = 'leaf' ORDER BY pageno")]
+    finally:
+        conn.close()
+
+
 def test_salvage_recovers_the_readable_rows(tmp_path, capsys, good_recording):
     db = _good(tmp_path, good_recording)
-    _corrupt_pages(db, 11, pages=2)
+    leaves = _step_leaf_pages(db)
+    assert len(leaves) > 20
+    # Two leaves of steps in the middle overwritten: the schema, the sessions and the
+    # index pages above them stay readable, so a salvage can walk around the damage.
+    data = bytearray(db.read_bytes())
+    rng = np.random.default_rng(11)
+    page = 4096
+    for p in (leaves[len(leaves) // 3], leaves[2 * len(leaves) // 3]):
+        data[(p - 1) * page:p * page] = rng.integers(0, 256, page, dtype=np.uint8).tobytes()
+    db.write_bytes(bytes(data))
     out = tmp_path / "s.csv"
+    code, _, err = cli(capsys, "export", str(db), "--csv", str(out))
+    assert code == 2 and "damaged" in err and err.count("\n") == 1
     code, stdout, err = cli(capsys, "export", str(db), "--csv", str(out), "--salvage", "--json")
-    if code == 2:
-        # The pages hit were the schema or the sessions: nothing to walk, said in one line.
-        assert err.count("\n") == 1
-        return
     import json
 
     data = json.loads(stdout)
-    assert code == 0 and 0 < data["rows"] <= 3000
+    assert code == 0 and 0 < data["rows"] < 3000 and data["rows_unreadable"] > 0
     assert data["rows"] + data["rows_unreadable"] <= 3000
     assert len(out.read_text().splitlines()) == data["rows"] + 1

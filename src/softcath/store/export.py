@@ -65,10 +65,11 @@ def export_csv(recording: str | Path, out: str | Path, *, session_id: int | None
         if rec.damage is not None and not salvage:
             raise InputError(f"recording {str(recording)!r} is damaged: {rec.damage}; "
                              "export --salvage writes the rows that can be read")
-        sessions = rec.sessions()
+        ids = tuple(rec.session_ids())
         if session_id is not None:
-            sessions = [rec.session(session_id)]
-        ids = tuple(s.id for s in sessions)
+            if session_id not in ids:
+                rec.session(session_id)  # raises, naming the sessions there are
+            ids = (session_id,)
         cols = [c for c, _, _ in STEP_COLUMNS if c != "backbone_mm"]
         select = ["session_id", *cols] + (["backbone_mm"] if backbone else [])
         nodes = 0
@@ -91,7 +92,7 @@ def export_csv(recording: str | Path, out: str | Path, *, session_id: int | None
                 for sid in ids:
                     batches = (_salvaged(rec, sid, select) if salvage
                                else _streamed(rec, sid, select))
-                    for batch, lost in batches:
+                    for batch, lost in _with_salvage_hint(batches):
                         unreadable += lost
                         for row in batch:
                             writer.writerow(_csv_fields(row, len(cols), backbone, nodes))
@@ -124,6 +125,14 @@ def _csv_fields(row: tuple, ncols: int, backbone: bool, nodes: int) -> list[str]
 _CHUNK = 2000
 
 
+def _with_salvage_hint(batches):
+    """Pass ``batches`` on; a damaged page met on the way says how to get the rest."""
+    try:
+        yield from batches
+    except InputError as exc:
+        raise InputError(f"{exc}; export --salvage writes the rows that can be read") from None
+
+
 def _streamed(rec: Recording, sid: int, select: list[str]):
     """The steps of session ``sid`` in chunks of rows; a damaged page raises InputError."""
     start = 0
@@ -139,13 +148,17 @@ def _streamed(rec: Recording, sid: int, select: list[str]):
 def _salvaged(rec: Recording, sid: int, select: list[str]):
     """Like :func:`_streamed`, but a range SQLite cannot read is split until what can be
     read is read; yields ``(rows, seq numbers that could not be read)``."""
+    # The first and the last step by walking the key's edges (MIN/MAX with a WHERE may
+    # read the whole table, and so fail on any damaged page).
+    edge = "SELECT seq FROM steps WHERE session_id = ? ORDER BY seq {} LIMIT 1"
     try:
-        lo, hi = rec.query("SELECT MIN(seq), MAX(seq) FROM steps WHERE session_id = ?",
-                           (sid,))[0]
+        first = rec.query(edge.format("ASC"), (sid,))
+        last = rec.query(edge.format("DESC"), (sid,))
     except InputError:
         return  # not even the range can be read: nothing of this session is recoverable
-    if lo is None:
+    if not first or not last:
         return
+    lo, hi = first[0][0], last[0][0]
     sql = (f"SELECT {', '.join(select)} FROM steps WHERE session_id = ? AND seq >= ?"
            " AND seq < ? ORDER BY seq")
     todo = [(int(lo), int(hi) + 1)]

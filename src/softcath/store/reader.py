@@ -215,6 +215,14 @@ class Recording:
                                  f"(id {sid!r}): {exc}") from None
         return out
 
+    def session_ids(self) -> list[int]:
+        """The ids of the sessions in the file, oldest first, read without touching the steps
+        (so that a damaged steps table does not hide which sessions there are)."""
+        try:
+            return [int(r[0]) for r in self.query("SELECT id FROM sessions ORDER BY id")]
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"recording {str(self.path)!r} has a bad session id: {exc}") from None
+
     def session(self, session_id: int | None = None) -> SessionInfo:
         """Session ``session_id``, or the latest one."""
         sessions = self.sessions()
