@@ -79,13 +79,12 @@ def refuse_same_file(out: str | Path, inputs: list[str | Path], what: str = "out
     o = Path(out)
     for src in inputs:
         s = Path(src)
-        same = False
         try:
             same = o.exists() and s.exists() and os.path.samefile(o, s)
         except OSError:
             same = False
-        names = {str(s.resolve()), str(s.resolve()) + "-wal", str(s.resolve()) + "-shm",
-                 str(s.resolve()) + "-journal"}
+        base = str(s.resolve())
+        names = {base, base + "-wal", base + "-shm", base + "-journal"}
         if same or str(o.resolve()) in names:
             raise InputError(f"{what} {str(o)!r} is the input {str(s)!r} (or part of it); "
                              "give another file name")
