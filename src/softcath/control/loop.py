@@ -107,6 +107,10 @@ class StepRecord:
             failed; None for a record made without it.
         reported_estop: the back-end reports that it is E-stopped (vented); None
             when the read failed or the record was made without it.
+        measured_tip_m: (2,) the front-view tip a camera measured, m, while a
+            closed loop (:meth:`ControlLoop.set_feedback`) chose the set-points;
+            NaN when not measured (open loop, tracking lost); None for a record
+            made without it.
     """
 
     index: int
@@ -130,6 +134,12 @@ class StepRecord:
     pose_pressures_pa: np.ndarray
     reported_setpoints_pa: np.ndarray | None = None
     reported_estop: bool | None = None
+    measured_tip_m: np.ndarray | None = None
+
+
+#: The measured tip of a step no camera measured.
+_NOT_MEASURED = np.full(2, np.nan)
+_NOT_MEASURED.flags.writeable = False
 
 
 @dataclass(frozen=True)
@@ -230,6 +240,8 @@ class ControlLoop:
         self._stick: tuple[int, int] | None = None
         self._target = np.zeros(2)
         self._estop = False
+        self._feedback: Callable | None = None
+        self._sent = np.zeros(3)  # the set-points the last tick sent (zeros while E-stopped)
         self._t_origin = clock()
         self._index = 0
         self._latest: StepRecord | None = None
@@ -275,6 +287,23 @@ class ControlLoop:
         with self._input_lock:
             self._stick = None
             self._target = np.array([float(x_m), float(y_m)])
+
+    def set_feedback(self, source: Callable | None) -> None:
+        """Let ``source`` choose the set-points instead of the inverse kinematics (None: stop).
+
+        ``source(target_m, last_sent_pa)`` is called in every tick with the
+        tick's target and the set-points the previous tick sent (zeros while
+        E-stopped), and returns None (the inverse kinematics' set-points
+        stand) or ``(pressures_pa, measured_tip_m, flags)``: the set-points to
+        send (the back-end clamps them as any others), the front-view tip a
+        camera measured, (2,) m (NaN: not measured), for the record, and words
+        for the record's flags. It must answer at once: a camera-rate closed
+        loop computes in its own thread and hands its latest answer over here.
+        An E-stop overrides it as it overrides the inverse kinematics; a source
+        that raises is ignored for that tick (flag ``feedback_error``).
+        """
+        with self._input_lock:
+            self._feedback = source
 
     def estop(self) -> None:
         """Vent every muscle now (``backend.estop()``); no set-points are sent until reset()."""
@@ -340,18 +369,30 @@ class ControlLoop:
         t_start = self.clock()
         with self._input_lock:
             stick, target, estopped = self._stick, self._target.copy(), self._estop
+            feedback = self._feedback
         flags: list[str] = []
         ik = self._solve(target)
+        wanted, measured_tip = ik.pressures_pa, _NOT_MEASURED
+        if feedback is not None:
+            try:
+                answer = feedback(target, self._sent)
+            except Exception:  # noqa: BLE001 - the loop carries on open loop for this tick
+                answer = None
+                flags.append("feedback_error")
+            if answer is not None:
+                wanted, measured_tip, more = answer
+                flags.extend(more)
         link_ok = True
         setpoints = np.zeros(3)
         try:
             if not estopped:
-                setpoints = np.asarray(self.backend.set_pressures(ik.pressures_pa), float)
+                setpoints = np.asarray(self.backend.set_pressures(wanted), float)
             # Only the loop's ticks feed the device's watchdog: when they stop, it vents.
             self.backend.heartbeat()
         except BackendError:
             flags.append("backend_error")
             link_ok = False
+        self._sent = setpoints
         reported_sp, reported_estop = np.full(3, np.nan), None
         try:
             state = self.backend.read()
@@ -400,7 +441,8 @@ class ControlLoop:
             predicted_tip_m=np.asarray(ik.predicted_tip_m), estop=estopped, link_ok=link_ok,
             flags=tuple(flags), compute_s=compute, lateness_s=lateness_s,
             pose_pressures_pa=pose_p, reported_setpoints_pa=reported_sp,
-            reported_estop=reported_estop)
+            reported_estop=reported_estop,
+            measured_tip_m=np.asarray(measured_tip, float).reshape(2))
         with self._latest_lock:
             self._latest = record
         if self.on_step is not None:

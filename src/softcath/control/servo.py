@@ -236,6 +236,24 @@ class ServoController:
     def set_closed_loop(self, on: bool) -> None:
         self.closed_loop = bool(on)
 
+    def start_from(self, pressures_pa, target_m) -> None:
+        """Take over a device already held at ``pressures_pa`` with the tip led to ``target_m``.
+
+        For closing the loop on a running device (the teleoperation page's
+        toggle): the controller starts from rest (:meth:`reset`) but with the
+        set-points it takes over, so its first update holds them and the rate
+        limit counts from them; the reference starts at the target, not at
+        the centre.
+        """
+        self.reset()
+        p = np.clip(check_finite("pressures", pressures_pa, "Pa").reshape(3), 0.0,
+                    self.design.max_pressure)
+        self.pressures = p.copy()
+        self.safe_pressures = p.copy()
+        self._lagged = p.copy()
+        self.set_target(target_m)
+        self.reference = self.target.copy()
+
     def target_at(self, time_s: float | None) -> np.ndarray:
         """The reference in force at ``time_s`` (for a measurement of a frame exposed then)."""
         if time_s is None or not self._targets:
