@@ -69,10 +69,13 @@ def arc_tip(design, tau):
     return np.array([lat * d[0], lat * d[1], s * math.sin(th) / th])
 
 
+@pytest.mark.parametrize("start", ["straight", "arc"])
 @pytest.mark.parametrize("kpa", [(689.4, 0, 0), (413, 689.4, 0), (827, 300, 600)])
-def test_discretised_rod_finds_the_closed_form_arc(kpa):
+def test_discretised_rod_finds_the_closed_form_arc(kpa, start):
+    # From the straight rod the iteration assumes nothing about the answer; from
+    # the arc (the default start) it must accept it as the discretised solution.
     p = np.array(kpa) * KPA
-    rod = solve_rod(D, p, elements=40)
+    rod = solve_rod(D, p, elements=40, start=start)
     assert rod.converged and rod.residual < 1e-8
     assert_allclose(rod.tip, arc_tip(D, rod.forces), atol=1e-9)
     uni = uniform_result(D, solve_uniform(D, [p]), single=True)

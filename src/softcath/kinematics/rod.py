@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..design import EndEffectorDesign
-from ..errors import InputError, check_range
+from ..errors import InputError, check_choice, check_range
 from .inputs import check_pressures
 from .placement import resultant_direction
 from .result import PoseResult
@@ -199,44 +199,90 @@ def _integrate(u: np.ndarray, eps: np.ndarray, h: float):
 
 # --------------------------------------------------------------------------- uniform strain
 
-def _uniform_geometry(design, y):
-    """The balances of uniform strains ``y = (u1, u2, u3, eps, tau1..3)`` without the law.
+def _compliance(design: EndEffectorDesign) -> np.ndarray:
+    """(3, 3) ``A`` with the uniform arc's fibre lengths ``L_i = l0 (1 - sum_j A_ij tau_j)``.
 
-    Returns the strains the tensions ``tau`` call for, (N, 4), and the muscles'
-    lengths over the guided part for the strains ``y`` holds, (N, 3).
+    Without twist ``u x r_i`` is axial, so the tendons' tangents are the
+    backbone's: ``m = -sum tau_j r_j x e3`` and ``eps = -sum tau_j / EA``
+    exactly, and ``L_i = l0 (1 + eps + (u x r_i)_3)`` gives
+    ``A_ij = 1/EA + a^2 cos(phi_i - phi_j) / EI``.
     """
-    r = _offsets(design)
-    ei, gj, ea = design.flexural_rigidity, design.torsional_rigidity, design.axial_rigidity
-    u, eps, tau = y[:, :3], y[:, 3], y[:, 4:]
-    v = np.zeros_like(u)
-    v[:, 2] = 1.0 + eps
-    w = v[:, None, :] + _cross(u[:, None, :], r[None, :, :])     # (N, 3 muscles, 3)
-    wn = np.linalg.norm(w, axis=-1)
-    what = w / wn[..., None]
-    m = -np.einsum("ni,nij->nj", tau, _cross(r[None, :, :], what))
-    nb = -np.einsum("ni,nij->nj", tau, what)
-    strains = np.empty((y.shape[0], 4))
-    strains[:, 0] = m[:, 0] / ei
-    strains[:, 1] = m[:, 1] / ei
-    strains[:, 2] = m[:, 2] / gj
-    strains[:, 3] = nb[:, 2] / ea
-    return strains, design.backbone_length * wn
-
-
-def _uniform_map(design, law, p, free, y):
-    """One pass of the uniform-strain balance for rows ``y = (u1, u2, u3, eps, tau1..3)``."""
-    strains, lengths = _uniform_geometry(design, y)
-    out = np.empty_like(y)
-    out[:, :4] = strains
-    out[:, 4:] = law.tension(p, lengths * design.muscle.length / design.backbone_length, free)
-    return out, lengths
-
-
-def _force_scale(design: EndEffectorDesign) -> np.ndarray:
-    """Converts the unknowns' differences to newtons: EI/a, GJ/a, EA, 1 (for tau)."""
+    ang = np.asarray(design.muscle_angles)
     a = design.muscle_offset
-    return np.array([design.flexural_rigidity / a, design.flexural_rigidity / a,
-                     design.torsional_rigidity / a, design.axial_rigidity, 1.0, 1.0, 1.0])
+    return (1.0 / design.axial_rigidity
+            + a * a / design.flexural_rigidity * np.cos(ang[:, None] - ang[None, :]))
+
+
+def _arc_strains(design: EndEffectorDesign, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Body curvature (N, 3) and axial strain (N,) of the arc that tensions ``tau`` (N, 3) hold."""
+    r = _offsets(design)
+    u = np.zeros(tau.shape)
+    u[:, 0] = -(tau @ r[:, 1]) / design.flexural_rigidity   # m = -sum tau_j (r_j2, -r_j1, 0)
+    u[:, 1] = (tau @ r[:, 0]) / design.flexural_rigidity
+    return u, -tau.sum(axis=1) / design.axial_rigidity
+
+
+def _tension_and_slope(law: TendonLaw, p, mpam, free):
+    """Tensions (N, 3) at the MPAM lengths and their slopes dF/dL (N/m), one law call.
+
+    The slope is a forward difference over 1e-9 of the length (the law may be
+    a solve of its own: no derivative is asked of it).
+    """
+    n = p.shape[0]
+    dl = 1e-9 * np.maximum(mpam, 1e-3)
+    both = law.tension(np.concatenate([p, p]), np.concatenate([mpam, mpam + dl]),
+                       np.concatenate([free, free]))
+    return both[:n], (both[n:] - both[:n]) / dl
+
+
+def _uniform_tensions(design: EndEffectorDesign, law: TendonLaw, p: np.ndarray,
+                      free: np.ndarray, tolerance: float, max_iterations: int):
+    """Newton's method on the three tensions of the uniform arc, rows (N, 3) at once.
+
+    ``tau = F(P, L(tau))`` with ``L`` linear in ``tau`` (:func:`_compliance`),
+    so the Jacobian is ``I + rho l0 diag(F') A`` (``rho = l_m / l0``), which
+    is never singular (``F' >= 0``, ``A`` positive semi-definite); a step that
+    does not lower the largest residual is halved. Returns tensions, fibre
+    lengths over the guided part, the residual (N) and the iterations.
+    """
+    rows = p.shape[0]
+    l0 = design.backbone_length
+    ratio = design.muscle.length / l0
+    comp = _compliance(design)
+    eye = np.eye(3)
+
+    def evaluate(tau, idx):
+        lengths = l0 * (1.0 - tau @ comp)
+        t, slope = _tension_and_slope(law, p[idx], lengths * ratio, free[idx])
+        return t - tau, slope, lengths
+
+    tau = law.tension(p, np.full(p.shape, design.muscle.length), free)
+    res, slope, lengths = evaluate(tau, np.arange(rows))
+    err = np.max(np.abs(res), axis=1)
+    active = np.flatnonzero(err > tolerance)
+    it = 0
+    while active.size and it < max_iterations:
+        it += 1
+        ta, ra, ea = tau[active], res[active], err[active]
+        jac = eye + (l0 * ratio) * slope[active][:, :, None] * comp[None, :, :]
+        step = np.linalg.solve(jac, ra[..., None])[..., 0]
+        lam = np.ones(active.size)
+        tn = ta + step
+        rn, sn, ln = evaluate(tn, active)
+        en = np.max(np.abs(rn), axis=1)
+        for _ in range(8):
+            worse = en > ea
+            if not np.any(worse):
+                break
+            lam = np.where(worse, 0.5 * lam, lam)
+            sub = np.flatnonzero(worse)
+            tn[sub] = ta[sub] + lam[sub, None] * step[sub]
+            rn[sub], sn[sub], ln[sub] = evaluate(tn[sub], active[sub])
+            en[sub] = np.max(np.abs(rn[sub]), axis=1)
+        tau[active], res[active], slope[active], lengths[active] = tn, rn, sn, ln
+        err[active] = en
+        active = active[en > tolerance]
+    return tau, lengths, err, it
 
 
 def solve_uniform(design: EndEffectorDesign, pressures_pa, *, mpam_model: str | None = None,
@@ -244,75 +290,19 @@ def solve_uniform(design: EndEffectorDesign, pressures_pa, *, mpam_model: str | 
                   ) -> RodState:
     """The rod without an external wrench: uniform strains, rows of pressures (N, 3).
 
-    Newton's method on the seven balances (curvature and twist, axial strain,
-    three tensions) with a forward-difference Jacobian, all rows at once, each
-    step halved until the residual falls. Exact for the continuous rod (no
-    discretisation): the arc of :func:`arc_pose`.
+    The seven balances (curvature and twist, axial strain, three tensions)
+    reduce exactly to three: the twist is zero, curvature and strain are
+    linear in the tensions (:func:`_arc_strains`), and the tensions solve
+    ``tau = F(P, L(tau))`` by Newton's method (:func:`_uniform_tensions`), all
+    rows at once. Exact for the continuous rod (no discretisation): the arc of
+    :func:`arc_pose`.
     """
-    p = check_pressures(design, pressures_pa)
-    p = np.atleast_2d(p)
+    p = np.atleast_2d(check_pressures(design, pressures_pa))
     law = rod_law(design, mpam_model)
-    free = law.free_length(p)
-    scale = _force_scale(design)
-    rows = p.shape[0]
-    y = np.zeros((rows, 7))
-    y[:, 4:] = law.tension(p, np.full(p.shape, design.muscle.length), free)
-
-    def residual(yy, idx):
-        g, lengths = _uniform_map(design, law, p[idx], free[idx], yy)
-        return (g - yy) * scale, lengths
-
-    res, lengths = residual(y, np.arange(rows))
-    err = np.max(np.abs(res), axis=1)
-    active = np.flatnonzero(err > tolerance)
-    ratio = design.muscle.length / design.backbone_length
-    it = 0
-    while active.size and it < max_iterations:
-        it += 1
-        ya, ra = y[active], res[active]
-        # Jacobian of (G(y) - y) * scale: the geometry by forward differences (cheap),
-        # the law through its slope dF/dL at the current lengths (one more law call).
-        step_sizes = 1e-7 * np.maximum(np.abs(ya), 1.0 / scale * 1e-2)
-        g0, l0 = _uniform_geometry(design, ya)
-        mp = l0 * ratio
-        dl = 1e-9 * np.maximum(mp, 1e-3)
-        pa, fa = p[active], free[active]
-        t0 = law.tension(pa, mp, fa)
-        slope = (law.tension(pa, mp + dl, fa) - t0) / dl
-        jac = np.empty((active.size, 7, 7))
-        for j in range(7):
-            yp = ya.copy()
-            yp[:, j] += step_sizes[:, j]
-            gj, lj = _uniform_geometry(design, yp)
-            dg = np.empty((active.size, 7))
-            dg[:, :4] = (gj - g0) / step_sizes[:, j, None]
-            dg[:, 4:] = slope * (lj - l0) * ratio / step_sizes[:, j, None]
-            dg[:, j] -= 1.0
-            jac[:, :, j] = dg * scale
-        try:
-            dy = -np.linalg.solve(jac, ra[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            dy = -np.linalg.lstsq(jac.reshape(-1, 7), ra.reshape(-1), rcond=None)[0].reshape(
-                ra.shape)
-        lam = np.ones(active.size)
-        e0 = np.max(np.abs(ra), axis=1)
-        yn = ya + dy
-        rn, ln = residual(yn, active)
-        en = np.max(np.abs(rn), axis=1)
-        for _ in range(8):
-            worse = en > e0
-            if not np.any(worse):
-                break
-            lam = np.where(worse, 0.5 * lam, lam)
-            yn = ya + lam[:, None] * dy
-            rn, ln = residual(yn, active)
-            en = np.max(np.abs(rn), axis=1)
-        y[active], res[active], lengths[active] = yn, rn, ln
-        err[active] = en
-        active = active[en > tolerance]
-    tensions = y[:, 4:]
-    return RodState(pressures=p, curvature=y[:, :3].copy(), strain=y[:, 3].copy(),
-                    tensions=tensions.copy(), fibre_lengths=lengths,
+    tau, lengths, err, it = _uniform_tensions(design, law, p, law.free_length(p), tolerance,
+                                              max_iterations)
+    u, eps = _arc_strains(design, tau)
+    return RodState(pressures=p, curvature=u, strain=eps, tensions=tau, fibre_lengths=lengths,
                     converged=err <= tolerance, residual=err, iterations=it)
 
 
@@ -411,29 +401,57 @@ def _anderson(fn, x0, scale, tolerance, max_iterations, memory=8):
     return g, extra, err <= tolerance, err, max_iterations
 
 
+def _start(design: EndEffectorDesign, law: TendonLaw, p: np.ndarray, free: np.ndarray,
+           n: int, start: str, tolerance: float) -> np.ndarray:
+    """The iteration's first ``x = (u (n, 3), eps (n,), tau (3,))``.
+
+    ``"arc"``: the uniform arc of the same pressures (:func:`_uniform_tensions`;
+    the discretised rod's solution without a wrench, so that solve then only
+    checks it, and the unloaded pose a wrench's first load step starts from);
+    ``"straight"``: the straight rod with each muscle's tension at its rest
+    length (the start that assumes nothing, kept to test the iteration).
+    """
+    x = np.zeros(4 * n + 3)
+    if start == "straight":
+        x[4 * n:] = law.tension(p, np.full(3, design.muscle.length), free)
+        return x
+    tau = _uniform_tensions(design, law, p[None, :], free[None, :], tolerance, 60)[0]
+    u, eps = _arc_strains(design, tau)
+    x[:3 * n] = np.tile(u[0], n)
+    x[3 * n:4 * n] = eps[0]
+    x[4 * n:] = tau[0]
+    return x
+
+
 def solve_rod(design: EndEffectorDesign, pressures_pa, *, tip_force_n=None,
               tip_moment_nm=None, elements: int = ROD_ELEMENTS, mpam_model: str | None = None,
               tolerance: float = DEFAULT_ROD_TOLERANCE, max_iterations: int = 400,
-              load_steps: int | None = None) -> PoseResult:
+              load_steps: int | None = None, start: str = "arc") -> PoseResult:
     """The discretised rod for one pressure triple (3,) or rows (N, 3) and a tip wrench.
 
     ``tip_force_n``/``tip_moment_nm``: external force (N) and moment (N m) on
     the catheter tip, base frame. ``elements``: rod elements over the guided
     length (strains constant in each, integrated exactly). ``mpam_model``:
-    the tendon law (default ``design.muscle.law``). The balances are solved by
-    Anderson-accelerated fixed-point iteration from the straight rod; a tip
-    wrench is applied in ``load_steps`` increments (default: 1 without one,
-    4 with one), each step starting from the last.
+    the tendon law (default ``design.muscle.law``). The balances of every
+    element and the three tensions are solved together by Anderson-accelerated
+    fixed-point iteration from ``start`` (:func:`_start`: the uniform arc, or
+    ``"straight"``); a tip wrench is applied in ``load_steps`` increments,
+    each step starting from the last (default: the whole wrench at once, then
+    4 and 16 steps if that does not converge).
+    Converged means every balance below ``tolerance`` (N; moments divided by
+    ``a``), whatever the start.
     """
     if isinstance(elements, bool) or not isinstance(elements, (int, np.integer)) \
             or not 1 <= elements <= 2000:
         raise InputError(f"rod elements must be a whole number in [1, 2000], got {elements!r}")
+    check_choice("rod start", start, ("arc", "straight"))
     force, moment = check_wrench(tip_force_n, tip_moment_nm)
     p = check_pressures(design, pressures_pa)
     if p.ndim == 2:
         rows = [solve_rod(design, row, tip_force_n=force, tip_moment_nm=moment,
                           elements=elements, mpam_model=mpam_model, tolerance=tolerance,
-                          max_iterations=max_iterations, load_steps=load_steps) for row in p]
+                          max_iterations=max_iterations, load_steps=load_steps, start=start)
+                for row in p]
         return _stack(rows, p)
     law = rod_law(design, mpam_model)
     n = int(elements)
@@ -443,28 +461,28 @@ def solve_rod(design: EndEffectorDesign, pressures_pa, *, tip_force_n=None,
     scale = np.concatenate([np.tile([design.flexural_rigidity / a, design.flexural_rigidity / a,
                                      design.torsional_rigidity / a], n),
                             np.full(n, design.axial_rigidity), np.ones(3)])
-    series = law.at_pressures(p).tension
 
-    def exact(lengths):
+    def tension(lengths):
         return law.tension(p, lengths, free)
 
-    x = np.zeros(4 * n + 3)
-    x[4 * n:] = law.tension(p, np.full(3, design.muscle.length), free)
+    x0 = _start(design, law, p, free, n, start, tolerance)
     wrenched = bool(np.any(force) or np.any(moment))
-    steps = (4 if wrenched else 1) if load_steps is None else max(1, int(load_steps))
-    total_it = 0
+    if load_steps is not None:
+        plans = (max(1, int(load_steps)),)
+    else:
+        # From the unloaded arc the whole wrench usually converges in one step
+        # (12-17 iterations for 0.05-0.2 N); finer steps only when it does not.
+        plans = (1, 4, 16) if wrenched else (1,)
     conv, err, extra = False, math.inf, None
-    for k in range(1, steps + 1):
-        f_k, m_k = (force * k / steps, moment * k / steps) if wrenched else (None, None)
-        x, extra, conv, err, it = _anderson(
-            lambda xx, f_k=f_k, m_k=m_k: _rod_map(design, series, xx, h, f_k, m_k),
-            x, scale, tolerance, max_iterations)
-        total_it += it
-    # The series stood in for the law: finish on the law itself (a few more steps
-    # when the series' error is not below the tolerance already).
-    x, extra, conv, err, it = _anderson(
-        lambda xx: _rod_map(design, exact, xx, h, f_k, m_k), x, scale, tolerance,
-        max_iterations)
+    for steps in plans:
+        x = x0
+        for k in range(1, steps + 1):
+            f_k, m_k = (force * k / steps, moment * k / steps) if wrenched else (None, None)
+            x, extra, conv, err, _ = _anderson(
+                lambda xx, f_k=f_k, m_k=m_k: _rod_map(design, tension, xx, h, f_k, m_k),
+                x, scale, tolerance, max_iterations)
+        if conv:
+            break
     u = x[:3 * n].reshape(n, 3)
     tau = x[4 * n:]
     lengths = extra[2]

@@ -19,7 +19,7 @@ import numpy as np
 from ..design import MuscleGeometry
 from ..errors import InputError
 
-__all__ = ["TendonLaw", "tendon_law", "FixedPressureLaw"]
+__all__ = ["TendonLaw", "tendon_law"]
 
 
 class TendonLaw:
@@ -82,74 +82,6 @@ class TendonLaw:
             out[taut] = np.maximum(
                 np.asarray(self.model.force(self.muscle, p[taut], held), dtype=float), 0.0)
         return out
-
-
-    def at_pressures(self, pressures_pa) -> FixedPressureLaw:
-        """The three muscles' tension against length at fixed pressures (one solve's law)."""
-        return FixedPressureLaw(self, np.asarray(pressures_pa, dtype=float).reshape(3))
-
-
-class FixedPressureLaw:
-    """Tension against length of three muscles at fixed pressures, as Chebyshev series.
-
-    A solve holds the pressures fixed and asks for the tensions at every
-    iteration; the law (a closed form, or a solve of its own for the energy
-    models) is sampled once at Chebyshev points between each muscle's free
-    length and the longest length, and the series, checked against the law
-    between the points (:attr:`max_error`, N), stands in for it. The solver
-    still ends with the law itself (:meth:`TendonLaw.tension`).
-    """
-
-    def __init__(self, law: TendonLaw, pressures: np.ndarray, degree: int = 32) -> None:
-        self.law = law
-        self.pressures = pressures
-        self.free = law.free_length(pressures)
-        lo = self.free
-        hi = np.full(3, law.longest)
-        self.lo, self.hi = lo, hi
-        for deg in (degree, 2 * degree, 4 * degree):
-            k = np.arange(deg + 1)
-            x = np.cos(np.pi * (k + 0.5) / (deg + 1))                  # Chebyshev points
-            lengths = 0.5 * (lo[:, None] + hi[:, None]) + 0.5 * (hi - lo)[:, None] * x
-            vals = law.tension(np.repeat(pressures[:, None], deg + 1, axis=1), lengths,
-                               np.repeat(self.free[:, None], deg + 1, axis=1))
-            self.coef = [np.polynomial.chebyshev.chebfit(x, vals[i], deg) for i in range(3)]
-            xm = np.cos(np.pi * (k[:-1] + 1.0) / (deg + 1))           # between the points
-            mid = 0.5 * (lo[:, None] + hi[:, None]) + 0.5 * (hi - lo)[:, None] * xm
-            exact = law.tension(np.repeat(pressures[:, None], deg, axis=1), mid,
-                                np.repeat(self.free[:, None], deg, axis=1))
-            self.max_error = float(np.max(np.abs(self._series(mid) - exact)))
-            if self.max_error <= 1e-9:
-                break
-
-        self._py = [c.tolist() for c in self.coef]
-        self._lo, self._hi, self._free = self.lo.tolist(), self.hi.tolist(), self.free.tolist()
-
-    def _series(self, lengths: np.ndarray) -> np.ndarray:
-        span = np.where(self.hi > self.lo, self.hi - self.lo, 1.0)
-        x = (2.0 * lengths - (self.lo + self.hi)[:, None]) / span[:, None]
-        return np.stack([np.polynomial.chebyshev.chebval(x[i], self.coef[i])
-                         for i in range(3)])
-
-    def tension(self, lengths_m) -> np.ndarray:
-        """(3,) N at the three lengths (m); 0 where slack, held at the longest length.
-
-        Clenshaw's recurrence in plain floats: three values, no numpy per step.
-        """
-        out = [0.0, 0.0, 0.0]
-        for i, length in enumerate(np.asarray(lengths_m, dtype=float).tolist()):
-            lo, hi = self._lo[i], self._hi[i]
-            if length <= self._free[i] or hi <= lo:
-                continue
-            x = (2.0 * min(length, hi) - lo - hi) / (hi - lo)
-            c = self._py[i]
-            b1 = b2 = 0.0
-            x2 = 2.0 * x
-            for ck in reversed(c[1:]):
-                b1, b2 = ck + x2 * b1 - b2, b1
-            f = c[0] + x * b1 - b2
-            out[i] = f if f > 0.0 else 0.0
-        return np.array(out)
 
 
 @lru_cache(maxsize=32)
