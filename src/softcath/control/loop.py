@@ -110,7 +110,8 @@ class StepRecord:
         measured_tip_m: (2,) the front-view tip a camera measured, m, while a
             closed loop (:meth:`ControlLoop.set_feedback`) chose the set-points;
             NaN when not measured (open loop, tracking lost); None for a record
-            made without it.
+            made without it. The recorder stores it (:mod:`softcath.store.schema`,
+            version 2).
     """
 
     index: int

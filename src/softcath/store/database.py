@@ -3,7 +3,10 @@
 Writing creates the file private (0600, :mod:`softcath.fileio`), in WAL mode,
 and refuses a path that is empty, a folder, not an SQLite file, or an SQLite
 database that is not a softcath recording (softcath never adds its tables to
-somebody else's database).
+somebody else's database). A recording of an older schema version gets the
+columns added since (:data:`softcath.store.schema.ADDED_COLUMNS`) in one
+transaction before a session is appended: every older row stays as it was,
+with NULL in the new columns.
 
 Reading never writes: not the WAL mode, not a checkpoint, not a ``-shm`` file
 beside a recording on a read-only mount or of another user. A file with no
@@ -12,7 +15,8 @@ otherwise ``mode=ro`` (and ``query_only``). Where SQLite cannot open a WAL file
 read-only in place (its folder is read-only and no ``-shm`` exists), the file and
 its log are copied into a private temporary folder and read there, so that no
 committed step is lost. A damaged log (:mod:`softcath.store.wal`) is reported
-on :attr:`ReadConnection.damage`.
+on :attr:`ReadConnection.damage`. A file of an older schema version is read as
+it is, never migrated (:attr:`ReadConnection.version` says which it is).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from urllib.parse import quote
 
 from ..errors import InputError
 from ..fileio import PRIVATE, create_private, is_sqlite_file
-from .schema import CREATE_SQL, PRAGMAS, SCHEMA_VERSION
+from .schema import ADDED_COLUMNS, CREATE_SQL, PRAGMAS, SCHEMA_VERSION, STEP_COLUMNS
 from .wal import check_wal
 
 __all__ = ["open_for_writing", "open_for_reading", "ReadConnection", "BUSY_TIMEOUT_S"]
@@ -111,11 +115,35 @@ def open_for_writing(path) -> sqlite3.Connection:
     except sqlite3.Error as exc:
         raise InputError(f"cannot write recording {str(p)!r}: {exc}") from None
     try:
-        _softcath_version(conn, p)
+        version = _softcath_version(conn, p)
+        if version < SCHEMA_VERSION:
+            _migrate(conn, version, p)
     except InputError:
         conn.close()
         raise
     return conn
+
+
+def _migrate(conn: sqlite3.Connection, version: int, p: Path) -> None:
+    """Add the ``steps`` columns of every version after ``version``, all or nothing."""
+    kinds = {name: kind for name, kind, _ in STEP_COLUMNS}
+    try:
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            for v in range(version + 1, SCHEMA_VERSION + 1):
+                for name in ADDED_COLUMNS.get(v, ()):
+                    conn.execute(f"ALTER TABLE steps ADD COLUMN {name} {kinds[name]}")
+            conn.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'",
+                         (str(SCHEMA_VERSION),))
+            conn.execute("INSERT OR REPLACE INTO meta VALUES ('migrated_from_version', ?)",
+                         (str(version),))
+        except BaseException:
+            conn.rollback()
+            raise
+        conn.commit()
+    except sqlite3.Error as exc:
+        raise InputError(f"cannot bring recording {str(p)!r} from schema version {version} to "
+                         f"{SCHEMA_VERSION}: {exc}; nothing was changed") from None
 
 
 @dataclass

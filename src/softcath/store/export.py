@@ -1,7 +1,9 @@
 """Write a recording out as CSV, in the file units (mm, kPa), one row per step.
 
 The CSV has the ``steps`` columns of :mod:`softcath.store.schema` with their
-units in the names, plus ``session_id``; with ``backbone=True`` the backbone
+units in the names, plus ``session_id`` (the measured tip of schema version 2,
+``measured_tip_x_mm, measured_tip_y_mm, camera_tracking``, empty for an older
+recording); with ``backbone=True`` the backbone
 polyline follows as ``bb0_x_mm, bb0_y_mm, bb0_z_mm, bb1_x_mm, ...``. Rows are
 streamed from SQLite, so a recording of hours does not have to fit in memory.
 
@@ -71,7 +73,9 @@ def export_csv(recording: str | Path, out: str | Path, *, session_id: int | None
                 rec.session(session_id)  # raises, naming the sessions there are
             ids = (session_id,)
         cols = [c for c, _, _ in STEP_COLUMNS if c != "backbone_mm"]
-        select = ["session_id", *cols] + (["backbone_mm"] if backbone else [])
+        # An older file lacks the newer columns: they are exported empty.
+        select = ["session_id", *rec.select_columns(columns=cols)] + (
+            ["backbone_mm"] if backbone else [])
         nodes = 0
         if backbone:
             placeholders = ", ".join("?" * len(ids)) or "NULL"

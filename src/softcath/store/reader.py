@@ -10,6 +10,10 @@ recordings on a read-only mount or of another user read as well as one's own. A
 damaged file raises :class:`~softcath.errors.InputError` naming the file and what
 is wrong (never a bare ``sqlite3`` error); :attr:`Recording.damage` says when
 part of what was written cannot be read (a damaged write-ahead log).
+
+A file of an older schema version (:mod:`softcath.store.schema`) reads as it
+is: the columns it does not have read as NULL (a version-1 file's steps have
+no measured tip).
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import numpy as np
 from ..errors import InputError
 from ..units import KPA, MM
 from .database import open_for_reading
-from .schema import STEP_COLUMNS
+from .schema import STEP_COLUMNS, columns_of
 
 __all__ = ["Recording", "SessionInfo", "StepTable", "StepFrame", "EventRow"]
 
@@ -74,6 +78,9 @@ class StepFrame:
     estop: bool
     link_ok: bool
     flags: tuple[str, ...]
+    #: (2,) front-view tip the camera measured, m; NaN when not measured (as
+    #: ``StepRecord.measured_tip_m``); None for a file without the column (version 1)
+    measured_tip_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -96,6 +103,11 @@ class StepTable:
     link_ok: np.ndarray  # (N,) bool
     flags: tuple[str, ...]  # (N,) comma-separated text
     backbone_m: list[np.ndarray | None]  # N polylines (n+1, 3), None where not stored
+    measured_tip_m: np.ndarray  # (N, 2) tip the camera measured (front view), NaN where not
+    camera_tracking: np.ndarray  # (N,) int: 1 measured, 0 tracking lost, -1 neither (open loop)
+
+    #: the file has the measured-tip columns (schema version 2 or later)
+    measured: bool = True
 
     def __len__(self) -> int:
         return int(self.seq.shape[0])
@@ -113,7 +125,8 @@ class StepTable:
             setpoints_pa=self.setpoints_pa[k].copy(), measured_pa=self.measured_pa[k].copy(),
             tip_m=self.tip_m[k].copy(), predicted_tip_m=self.predicted_tip_m[k].copy(),
             backbone_m=self.backbone_m[k],
-            estop=bool(self.estop[k]), link_ok=bool(self.link_ok[k]), flags=flags)
+            estop=bool(self.estop[k]), link_ok=bool(self.link_ok[k]), flags=flags,
+            measured_tip_m=self.measured_tip_m[k].copy() if self.measured else None)
 
     def index_at(self, time_s: float) -> int:
         """Index of the last step at or before ``time_s`` (0 before the first)."""
@@ -151,6 +164,9 @@ class Recording:
         self.path = Path(path)
         self._rc = open_for_reading(self.path)
         self._conn: sqlite3.Connection = self._rc.conn
+        #: The file's schema version (:data:`softcath.store.schema.SCHEMA_VERSION` or older).
+        self.version: int = self._rc.version
+        self._have = set(columns_of(self.version))
         #: Why some written steps cannot be read (a damaged write-ahead log), or None.
         self.damage: str | None = self._rc.damage
 
@@ -262,14 +278,22 @@ class Recording:
               backbone: bool = True) -> StepTable:
         """Steps ``start <= seq < stop`` of a session (the latest by default) as arrays."""
         sid = self._resolve(session_id)
-        cols = _COLS if backbone else _COLS[:-1]
-        sql = f"SELECT {', '.join(cols)} FROM steps WHERE session_id = ? AND seq >= ?"
+        select = ", ".join(self.select_columns(backbone))
+        sql = f"SELECT {select} FROM steps WHERE session_id = ? AND seq >= ?"
         params: list[Any] = [sid, int(start)]
         if stop is not None:
             sql += " AND seq < ?"
             params.append(int(stop))
         rows = self.query(sql + " ORDER BY seq", params)
         return self._table(sid, rows, backbone)
+
+    def select_columns(self, backbone: bool = True, columns=None) -> list[str]:
+        """SELECT terms for ``columns`` (default: every step column of the current schema,
+        in order) in this file: NULL for a column its version does not have, and for the
+        backbone when ``backbone`` is False."""
+        names = _COLS if columns is None else list(columns)
+        return [c if c in self._have and (backbone or c != "backbone_mm") else f"NULL AS {c}"
+                for c in names]
 
     def index(self, session_id: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """``(seq, time_s)`` of every step of a session: enough to seek in a replay."""
@@ -305,7 +329,7 @@ class Recording:
 
     def _table(self, sid: int, rows: list[tuple], backbone: bool) -> StepTable:
         try:
-            return _step_table(sid, rows, backbone)
+            return _step_table(sid, rows, backbone, "camera_tracking" in self._have)
         except (TypeError, ValueError) as exc:
             raise InputError(f"recording {str(self.path)!r}, session {sid}: a step holds a bad "
                              f"value ({exc})") from None
@@ -323,7 +347,8 @@ class Recording:
                              f"bad value ({exc})") from None
 
 
-def _step_table(sid: int, rows: list[tuple], backbone: bool) -> StepTable:
+def _step_table(sid: int, rows: list[tuple], backbone: bool, measured: bool = True
+                ) -> StepTable:
     """Rows of ``steps`` (file units) as a :class:`StepTable` (SI)."""
     ix = {c: i for i, c in enumerate(_COLS)}
     n = len(rows)
@@ -354,4 +379,8 @@ def _step_table(sid: int, rows: list[tuple], backbone: bool) -> StepTable:
         flags=tuple(str(r[ix["flags"]] or "") for r in rows),
         backbone_m=[_decode_backbone(r[ix["backbone_mm"]]) if backbone else None
                     for r in rows],
+        measured_tip_m=f("measured_tip_x_mm", "measured_tip_y_mm") * mm,
+        camera_tracking=np.array([-1 if r[ix["camera_tracking"]] is None
+                                  else int(r[ix["camera_tracking"]]) for r in rows], dtype=int),
+        measured=measured,
     )

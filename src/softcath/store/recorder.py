@@ -44,7 +44,7 @@ from ..units import KPA, MM
 from .database import open_for_writing
 from .schema import STEP_COLUMNS
 
-__all__ = ["Recorder", "step_row", "flags_text"]
+__all__ = ["Recorder", "step_row", "flags_text", "measured_tip_fields"]
 
 _INSERT_STEP = (
     "INSERT INTO steps (session_id, " + ", ".join(c for c, _, _ in STEP_COLUMNS) + ") VALUES ("
@@ -66,6 +66,27 @@ def _opt_float(value: float) -> float | None:
     return v if np.isfinite(v) else None
 
 
+def measured_tip_fields(measured_tip_m, flags: Iterable[str] | str | None = None
+                        ) -> tuple[float | None, float | None, int | None]:
+    """``(measured_tip_x_mm, measured_tip_y_mm, camera_tracking)`` of a step's measured tip.
+
+    ``measured_tip_m`` is ``StepRecord.measured_tip_m``: the camera's front-view
+    tip (x, y) in m, NaN when not measured, None for a record made without it.
+    A step not measured whose ``flags`` say ``tracking_lost`` (the closed loop
+    lost the tip mark) is stored with ``camera_tracking`` 0; one without that
+    flag (open loop) with NULL.
+    """
+    if measured_tip_m is None:
+        return None, None, None
+    xy = np.asarray(measured_tip_m, dtype=float).reshape(-1)
+    if xy.size != 2:
+        raise ValueError(f"measured_tip_m needs (x, y) in m, got {xy.size} values")
+    if np.all(np.isfinite(xy)):
+        return float(xy[0] / MM), float(xy[1] / MM), 1
+    words = flags.split(",") if isinstance(flags, str) else (flags or ())
+    return None, None, (0 if "tracking_lost" in words else None)
+
+
 def step_row(session_id: int, seq: int, rec: Any, *, backbone: bool = True) -> tuple:
     """One ``steps`` row (file units) from a loop step record (SI).
 
@@ -73,7 +94,8 @@ def step_row(session_id: int, seq: int, rec: Any, *, backbone: bool = True) -> t
     (``time_s``, ``stick`` (None when driven by a target), ``target_m``,
     ``reached_m``, ``clamped``, ``sector``, ``setpoints_pa``, ``measured_pa``,
     ``tip_m``, ``predicted_tip_m`` (optional), ``backbone_m``, ``estop``,
-    ``link_ok``, ``flags``).
+    ``link_ok``, ``flags``, ``measured_tip_m`` (optional,
+    :func:`measured_tip_fields`)).
     """
     stick = rec.stick if rec.stick is not None else (None, None)
     target = np.asarray(rec.target_m, dtype=float) / MM
@@ -97,7 +119,8 @@ def step_row(session_id: int, seq: int, rec: Any, *, backbone: bool = True) -> t
         *(_opt_float(v) for v in setp), *(_opt_float(v) for v in meas),
         *(_opt_float(v) for v in tip), *(_opt_float(v) for v in pred),
         int(bool(rec.estop)), int(bool(rec.link_ok)), flags_text(getattr(rec, "flags", None)),
-        blob,
+        blob, *measured_tip_fields(getattr(rec, "measured_tip_m", None),
+                                   getattr(rec, "flags", None)),
     )
 
 

@@ -13,16 +13,28 @@ Tables
               file units, :func:`softcath.design.design_to_dict`), note.
 ``steps``     one row per loop step (see :data:`STEP_COLUMNS`); the backbone
               polyline is a little-endian float32 blob of ``(n+1, 3)`` mm.
+              From version 2 a step also holds the tip the camera *measured*
+              (closed loop), beside the model's ``tip_*_mm``.
 ``events``    operator and safety events (E-stop, reset, vent on silence,
               clients connecting), with the loop time they happened at.
+
+Versions
+--------
+1  the first layout.
+2  adds ``measured_tip_x_mm``, ``measured_tip_y_mm`` and ``camera_tracking``
+   (:data:`ADDED_COLUMNS`) at the end of ``steps``. A version-1 file reads
+   as it is (read-only; its steps have no measured tip); appending a session
+   to one adds the columns first (:func:`softcath.store.database.open_for_writing`),
+   which keeps every row.
 """
 
 from __future__ import annotations
 
-__all__ = ["SCHEMA_VERSION", "STEP_COLUMNS", "CREATE_SQL", "PRAGMAS"]
+__all__ = ["SCHEMA_VERSION", "STEP_COLUMNS", "ADDED_COLUMNS", "columns_of", "CREATE_SQL",
+           "PRAGMAS"]
 
 #: Bumped whenever a table changes; the reader refuses newer files.
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
 #: Columns of ``steps`` after ``session_id``, in insert order, with their meaning.
 STEP_COLUMNS: tuple[tuple[str, str, str], ...] = (
@@ -52,7 +64,26 @@ STEP_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("link_ok", "INTEGER", "1 while the back-end link is up"),
     ("flags", "TEXT", "comma-separated condition flags of the step"),
     ("backbone_mm", "BLOB", "backbone polyline, float32 (n+1, 3) in mm, or NULL"),
+    # version 2
+    ("measured_tip_x_mm", "REAL", "tip measured by the camera, front view, x (mm); NULL when "
+                                  "not measured (open loop, tracking lost)"),
+    ("measured_tip_y_mm", "REAL", "tip measured by the camera, front view, y (mm); NULL when "
+                                  "not measured"),
+    ("camera_tracking", "INTEGER", "1 when the camera measured the tip, 0 when the closed loop "
+                                   "lost the tip mark (flag tracking_lost), NULL otherwise "
+                                   "(open loop)"),
 )
+
+#: The ``steps`` columns each schema version added (appended in this order).
+ADDED_COLUMNS: dict[int, tuple[str, ...]] = {
+    2: ("measured_tip_x_mm", "measured_tip_y_mm", "camera_tracking"),
+}
+
+
+def columns_of(version: int) -> tuple[str, ...]:
+    """The ``steps`` columns (after ``session_id``) a file of schema ``version`` has."""
+    later = {c for v, cols in ADDED_COLUMNS.items() if v > version for c in cols}
+    return tuple(c for c, _, _ in STEP_COLUMNS if c not in later)
 
 PRAGMAS = (
     # WAL lets the replay reader and the recorder work on one file at once, and a
