@@ -272,6 +272,42 @@ def test_fk_cli_rod_and_paper(capsys, tmp_path):
     assert "needs --model rod" in capsys.readouterr().err
 
 
+class _StraightModel:
+    """A third backbone model for the registry test: the backbone never bends."""
+
+    name = "straight"
+    takes_wrench = False
+
+    def pose(self, design, pressures_pa, **kw):
+        return get_backbone_model("rod").pose(design, np.zeros(3), **kw)
+
+    def tips(self, design, pressures_pa):
+        p = np.asarray(pressures_pa, dtype=float).reshape(-1, 3)
+        return np.tile([0.0, 0.0, design.backbone_length], (p.shape[0], 1)), np.ones(len(p), bool)
+
+
+def test_a_third_model_is_one_registration(monkeypatch):
+    from softcath.kinematics import BACKBONE_MODELS, models, register_backbone_model
+
+    monkeypatch.setattr(models, "_REGISTRY", models._REGISTRY.copy())
+    assert "straight" not in BACKBONE_MODELS
+    register_backbone_model("straight", _StraightModel)
+    assert tuple(BACKBONE_MODELS) == ("rod", "paper", "straight")     # a live view
+    tips, conv = get_backbone_model("straight").tips(D, [[827 * KPA, 0, 0]])
+    assert_allclose(tips, [[0, 0, L0]]) and conv.all()
+    with pytest.raises(InputError, match="already registered"):
+        register_backbone_model("straight", _StraightModel)
+    register_backbone_model("liar", _StraightModel)
+    with pytest.raises(TypeError, match="calls itself"):
+        get_backbone_model("liar")
+    with pytest.raises(InputError, match="straight"):    # the choices name it
+        get_backbone_model("nope")
+    # the string form is imported on first use, as the built-in models are
+    register_backbone_model("rod2", "softcath.kinematics.rod_model:RodModel")
+    with pytest.raises(TypeError, match="calls itself 'rod'"):
+        get_backbone_model("rod2")
+
+
 def test_tip_force_cli(capsys, tmp_path):
     from softcath.design import save_design
 

@@ -8,12 +8,12 @@ until it is chosen). Each entry can carry keyword details (a back-end's usage).
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from .errors import InputError
 
-__all__ = ["Registry"]
+__all__ = ["Registry", "NamesView"]
 
 
 class Registry:
@@ -67,3 +67,35 @@ class Registry:
 
     def __len__(self) -> int:
         return len(self._entries)
+
+
+class NamesView(Sequence):
+    """A live, read-only sequence of the names ``names()`` gives (a registry's, in its order).
+
+    A module constant such as ``MODELS = NamesView(model_names)`` then also
+    lists what is registered after it was made (a command's choices, a plug-in).
+    """
+
+    def __init__(self, names: Callable[[], Sequence[str]]) -> None:
+        self._names = names
+
+    def __getitem__(self, i):
+        return tuple(self._names())[i]
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(tuple(self._names()))
+
+    def __contains__(self, name) -> bool:
+        return name in self._names()
+
+    def __eq__(self, other) -> bool:
+        return tuple(self) == tuple(other) if isinstance(other, Sequence) else NotImplemented
+
+    def __hash__(self) -> int:
+        return hash(tuple(self))
+
+    def __repr__(self) -> str:
+        return repr(tuple(self._names()))

@@ -36,11 +36,12 @@ from .models import (
     BACKBONE_MODELS,
     DEFAULT_BACKBONE,
     BackboneModel,
-    PaperModel,
-    RodModel,
+    backbone_model_names,
     forward_pose,
     get_backbone_model,
+    register_backbone_model,
 )
+from .paper_model import PaperModel
 from .pose import (
     COMBINE_METHODS,
     DEFAULT_COMBINE,
@@ -52,6 +53,7 @@ from .pose import (
     straight_pose,
 )
 from .rod import solve_rod, solve_uniform
+from .rod_model import RodModel
 from .segments import (
     SEGMENT_METHODS,
     PlanarProfile,
@@ -70,6 +72,8 @@ from .workspace import (
 __all__ = [
     "forward_pose",
     "get_backbone_model",
+    "register_backbone_model",
+    "backbone_model_names",
     "BackboneModel",
     "BACKBONE_MODELS",
     "DEFAULT_BACKBONE",

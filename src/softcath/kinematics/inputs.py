@@ -10,7 +10,7 @@ import numpy as np
 from ..design import EndEffectorDesign
 from ..errors import InputError
 
-__all__ = ["check_pressures", "PaperSettings"]
+__all__ = ["check_pressures", "has_tip_load", "PaperSettings"]
 
 
 def check_pressures(design: EndEffectorDesign, pressures_pa) -> np.ndarray:
@@ -48,3 +48,8 @@ class PaperSettings:
     accelerate: bool = True      #: bracketed secant steps after the paper's first two
     combine: str = "moment"      #: how two or three muscles combine (``COMBINE_METHODS``)
     table: bool = True           #: delta_e from the geometry's cached table
+
+
+def has_tip_load(*loads) -> bool:
+    """Whether any of the given tip force / moment vectors (None: absent) is non-zero."""
+    return any(v is not None and bool(np.any(np.asarray(v, dtype=float) != 0.0)) for v in loads)

@@ -9,10 +9,10 @@ of one, imported on first use. docs/mpam-model.md, "Adding a model", tells how.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 
 from ..errors import InputError, check_choice
-from ..registry import Registry
+from ..registry import NamesView, Registry
 from ._base import MuscleModel
 
 __all__ = ["register_model", "get_model", "model_names", "MODELS", "DEFAULT_MODEL"]
@@ -47,33 +47,8 @@ def model_names() -> tuple[str, ...]:
     return tuple(names)
 
 
-class _Names(Sequence):
-    """A live view of :func:`model_names` (so ``MODELS`` includes models registered later)."""
-
-    def __getitem__(self, i):
-        return model_names()[i]
-
-    def __len__(self) -> int:
-        return len(_REGISTRY)
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(model_names())
-
-    def __contains__(self, name) -> bool:
-        return name in _REGISTRY
-
-    def __eq__(self, other) -> bool:
-        return tuple(self) == tuple(other) if isinstance(other, Sequence) else NotImplemented
-
-    def __hash__(self) -> int:
-        return hash(tuple(self))
-
-    def __repr__(self) -> str:
-        return repr(model_names())
-
-
 #: Names of the models :func:`get_model` knows, the default first (a live view).
-MODELS: Sequence[str] = _Names()
+MODELS: Sequence[str] = NamesView(model_names)
 
 
 def _make(name: str) -> MuscleModel:
