@@ -20,7 +20,7 @@ from softcath.units import KPA, MM  # x / MM: metres in mm; x / KPA: Pa in kPa
 design = PAPER_SCHEME
 
 # 1. Table 1: muscle R alone at 689.4 kPa (pressures are Pa, order R, G, B).
-pose = solve_pose(design, [689.4e3, 0.0, 0.0])
+pose = solve_pose(design, [689.4 * KPA, 0.0, 0.0])
 eq = pose.equilibria[0]                  # R's muscle-beam equilibrium (None for unused muscles)
 print("Table 1, R at 689.4 kPa (paper: 22.8 mm first pass, "
       f"{paper('table1.final.deflection').value} mm converged)")
@@ -33,7 +33,7 @@ print(f"tip_mm = {np.round(pose.tip / MM, 2)}, deflection_mm = {float(pose.defle
 
 # 2. Two muscles: G at 413 kPa and B at 689.4 kPa. Their moments add as vectors
 #    (eq. (14)); the resultant sets the bending plane (eq. (15)).
-pair = solve_pose(design, [0.0, 413e3, 689.4e3])
+pair = solve_pose(design, [0.0, 413 * KPA, 689.4 * KPA])
 print(f"\nG 413 kPa + B 689.4 kPa: tip_mm = {np.round(pair.tip / MM, 2)}, "
       f"equivalent force {float(pair.equivalent_force):.3f} N, converged={bool(pair.converged)}")
 

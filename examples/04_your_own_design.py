@@ -11,7 +11,6 @@ Run:  python examples/04_your_own_design.py [OUTPUT_DIR]
 Files go to OUTPUT_DIR, else $SOFTCATH_EXAMPLES_OUT, else out/examples/.
 """
 
-import math
 import os
 import sys
 from pathlib import Path
@@ -22,15 +21,15 @@ from softcath import PAPER_SCHEME
 from softcath.design import design_to_dict, load_design, save_design
 from softcath.kinematics import workspace
 from softcath.plotting import legend_below, pyplot, save_figure
-from softcath.units import MM  # x / MM: metres in mm
+from softcath.units import DEG, MM  # x / MM: metres in mm; 30 * DEG: degrees in radians
 
 out_dir = Path(sys.argv[1] if len(sys.argv) > 1
                else os.environ.get("SOFTCATH_EXAMPLES_OUT", "out/examples"))
 
-# Fields are SI: 40 mm -> 0.040 m, 30 degrees -> radians. A value out of range
+# Fields are SI: 40 * MM is 0.040 m, 30 * DEG is 30 degrees in radians. A value out of range
 # (say a braid angle at or above the 54.7 deg locking angle) raises InputError.
-muscle = PAPER_SCHEME.muscle.replace(length=40e-3, braid_angle=math.radians(30.0))
-mine = PAPER_SCHEME.replace(muscle=muscle, muscle_offset=5.0e-3)
+muscle = PAPER_SCHEME.muscle.replace(length=40 * MM, braid_angle=30 * DEG)
+mine = PAPER_SCHEME.replace(muscle=muscle, muscle_offset=5.0 * MM)
 
 path = out_dir / "04_my_design.toml"
 path.parent.mkdir(parents=True, exist_ok=True)

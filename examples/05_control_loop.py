@@ -26,7 +26,7 @@ HOLD_S = 0.2                                                        # per stick 
 
 # Forward kinematics builds its tables (the MPAM model's, the deflection's) on
 # first use, some 0.3-0.7 s; one pose now keeps that out of the timed run.
-solve_pose(design, [500e3, 0.0, 300e3])
+solve_pose(design, [500 * KPA, 0.0, 300 * KPA])
 
 
 def pose_caught_up(loop, timeout_s=1.0):

@@ -2,8 +2,12 @@
 
 Each constant is one unit in SI (``MM = 1e-3`` m): into SI multiply, out of SI
 divide. No other module defines its own ``MM`` or ``KPA`` (once, the examples'
-``MM`` was 1e3 while the library's was 1e-3). The modules listed in ``EDGES``
-convert only through softcath.units, with no bare 1e3 / 1e-3 / 1e6 factor.
+``MM`` was 1e3 while the library's was 1e-3, and two commands kept a private
+``_MM = 1e3``). The modules listed in ``EDGES`` (every command, the web app, the
+recordings, the report, the design file, the examples) convert only through
+softcath.units: no bare 1e3 / 1e-3 / 1e6 / 1000 factor, no value written with
+its unit folded in (``689.4e3`` Pa, ``40e-3`` m), no ``math.pi / 180``.
+Tolerances (``tol = 1e-3``) and model-internal constants stay as they are.
 """
 
 from __future__ import annotations
@@ -15,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from softcath import PAPER_PROTOTYPE
-from softcath.units import DEG, KPA, MM, MPA, MS, PSI, UM
+from softcath.units import DEG, KPA, MM, MPA, MS, PSI, UM, US
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -23,22 +27,26 @@ ROOT = Path(__file__).resolve().parents[1]
 EDGES = [
     *sorted((ROOT / "examples").glob("*.py")),
     ROOT / "src/softcath/design.py",
-    ROOT / "src/softcath/app/state.py",
-    ROOT / "src/softcath/store/recorder.py",
-    ROOT / "src/softcath/store/reader.py",
-    *(ROOT / "src/softcath/cli" / f"{name}_cmd.py"
-      for name in ("mpam", "kinematics", "vision", "firmware", "design")),
+    *(f for package in ("cli", "app", "store", "report")
+      for f in sorted((ROOT / "src/softcath" / package).glob("*.py"))),
 ]
 
-#: A bare power-of-ten factor next to a multiplication or division: ``x * 1e3``, ``1e-3 * x``.
-_BARE = re.compile(r"[*/]\s*1e-?[36]\b|\b1e-?[36]\s*[*/]")
-_DEFINES = re.compile(r"^\s*(MM|UM|MS|KPA|MPA|PSI|DEG)(\s*,\s*\w+)*\s*=", re.M)
+#: A power of ten that converts: a bare ``1e3`` / ``1e-6`` / ``1000`` next to a
+#: multiplication or division (``x * 1e3``, ``1e-3 * x``, ``t / 1000``), a number
+#: with its unit folded into the exponent (``689.4e3``, ``40e-3``: not a plain
+#: ``1e-3``, which is a tolerance), or degrees by hand (``math.pi / 180``).
+_FACTOR = r"(?:1e[-+]?0*[36]|1000(?:\.0*)?)(?![\w.])"
+_BARE = re.compile(rf"[*/]\s*{_FACTOR}|(?<![\w.]){_FACTOR}\s*[*/]"
+                   r"|(?<![\w.])(?!1e)\d*\.?\d+e[-+]?0*[36]\b"
+                   r"|math\.pi\s*/\s*180|180(?:\.0*)?\s*/\s*math\.pi")
+_DEFINES = re.compile(r"^\s*_*(MM|UM|MS|US|KPA|MPA|PSI|DEG)(\s*,\s*\w+)*\s*=", re.M)
 
 
 def test_each_constant_is_one_unit_in_si():
-    # Definitions (SI): 1 mm = 1e-3 m, 1 um = 1e-6 m, 1 ms = 1e-3 s, 1 kPa = 1e3 Pa,
-    # 1 MPa = 1e6 Pa, 1 psi = 6894.757 Pa (the paper's 100 psi = 689.4 kPa), 1 deg = pi/180.
-    assert (MM, UM, MS, KPA, MPA) == (1e-3, 1e-6, 1e-3, 1e3, 1e6)
+    # Definitions (SI): 1 mm = 1e-3 m, 1 um = 1e-6 m, 1 ms = 1e-3 s, 1 us = 1e-6 s,
+    # 1 kPa = 1e3 Pa, 1 MPa = 1e6 Pa, 1 psi = 6894.757 Pa (the paper's 100 psi = 689.4 kPa),
+    # 1 deg = pi/180.
+    assert (MM, UM, MS, US, KPA, MPA) == (1e-3, 1e-6, 1e-3, 1e-6, 1e3, 1e6)
     assert 100 * PSI / KPA == pytest.approx(689.4757, abs=1e-4)
     assert 180 * DEG == pytest.approx(math.pi, rel=1e-15)
 
@@ -67,6 +75,11 @@ def test_edge_modules_convert_through_softcath_units(path):
 
 
 def test_the_checker_sees_a_bare_factor():
-    assert _BARE.search("tip_mm = tip * 1e3") and _BARE.search("p = 1e-3 * x")
-    assert not _BARE.search("tip_mm = tip / MM") and not _BARE.search("tol = 1e-3")
-    assert _DEFINES.search("MM, KPA = 1e3, 1e-3\n")
+    for line in ("tip_mm = tip * 1e3", "p = 1e-3 * x", "t_ms = time.time() * 1000",
+                 "dt = t_ms / 1000.0", "solve_pose(d, [689.4e3, 0.0, 413e3])",
+                 "replace(length=40e-3)", "x_us = dt * 1e+6", "rad = deg * math.pi / 180"):
+        assert _BARE.search(line), line
+    for line in ("tip_mm = tip / MM", "tol = 1e-3", "if n <= 1000:", "default=1000.0,",
+                 "eps = 1e-9", "t = 1e-3", "x = 21e-35", "k = 41e3x", "y = 2.1000"):
+        assert not _BARE.search(line), line
+    assert _DEFINES.search("MM, KPA = 1e3, 1e-3\n") and _DEFINES.search("_MM = 1e3\n")

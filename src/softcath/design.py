@@ -29,7 +29,7 @@ from typing import Any
 
 from .errors import InputError, check_writable_path, format_interval
 from .fileio import read_text, write_private_text
-from .units import KPA, MM, MPA
+from .units import DEG, KPA, MM, MPA
 
 __all__ = [
     "MuscleGeometry",
@@ -118,7 +118,7 @@ class MuscleGeometry:
     strand_radius: float = _q("mm", MM, "radius r_n of one braid strand", low=0.0,
                               low_open=True)
     strand_count: int = _q("", 1.0, "number m of braid strands", low=1.0)
-    braid_angle: float = _q("deg", math.pi / 180, "initial braid angle theta_0 from the axis",
+    braid_angle: float = _q("deg", DEG, "initial braid angle theta_0 from the axis",
                             low=0.0, high=LOCKING_ANGLE, low_open=True, high_open=True)
     frustum_length: float = _q("mm", MM, "length phi of each conical end frustum", low=0.0)
     bladder_modulus: float = _q("MPa", MPA, "Young's modulus E of the silicone bladder",
@@ -199,7 +199,7 @@ class EndEffectorDesign:
     flexural_rigidity: float = _q("N mm^2", MM * MM, "flexural rigidity EI of the end-effector",
                                   low=0.0, low_open=True)
     muscle_angles: tuple[float, float, float] = _q(
-        "deg", math.pi / 180, "directions of muscles R, G, B from +x", low=-2 * math.pi,
+        "deg", DEG, "directions of muscles R, G, B from +x", low=-2 * math.pi,
         high=2 * math.pi)
     segments: int = _q("", 1.0, "number n of backbone segments", low=1.0, high=MAX_SEGMENTS)
     max_pressure: float = _q("kPa", KPA, "largest pressure ever sent to a valve", low=0.0,
@@ -215,13 +215,13 @@ class EndEffectorDesign:
     # SPRING_DEFAULTS); files without the keys get them.
     axial_rigidity: float = _q("N", 1.0, "axial rigidity EA of the backbone (springs in "
                                "parallel)", low=0.0, low_open=True, default=math.nan)
-    torsional_rigidity: float = _q("N mm^2", 1e-6, "torsional rigidity GJ of the backbone",
+    torsional_rigidity: float = _q("N mm^2", MM * MM, "torsional rigidity GJ of the backbone",
                                    low=0.0, low_open=True, default=math.nan)
     # Section 4.1: "due to the holder the end-effector tip extends up to 55 mm",
     # 10 mm past the 45 mm the muscles guide; the catheter tip the paper measured
     # at (Fig. 13-20) is the end of this rigid link.
-    tip_link_length: float = _q("mm", 1e-3, "rigid tip holder / catheter past the guided "
-                                "backbone", low=0.0, default=10e-3)
+    tip_link_length: float = _q("mm", MM, "rigid tip holder / catheter past the guided "
+                                "backbone", low=0.0, default=10 * MM)
 
     def __post_init__(self) -> None:
         # Defaults to four significant digits (what the spring data supports, and a
@@ -310,7 +310,7 @@ def coil_spring_rigidities(springs, youngs_modulus: float = 193e9,
 #: own EI, 126 N mm^2, is below the measured 278 N mm^2 of the whole assembly
 #: (the muscles' tubes and braid add to it), which is why the design keeps the
 #: measured EI.
-SPRING_DEFAULTS = ((0.5e-3, 7.5e-3, 3.0e-3), (0.5e-3, 2.5e-3, 1.0e-3))
+SPRING_DEFAULTS = ((0.5 * MM, 7.5 * MM, 3.0 * MM), (0.5 * MM, 2.5 * MM, 1.0 * MM))
 DEFAULT_SPRINGS = coil_spring_rigidities(SPRING_DEFAULTS)
 
 

@@ -38,6 +38,8 @@ import threading
 import time
 from typing import Any
 
+from ..units import MS
+
 __all__ = ["run", "TeleopServer", "flood", "send_large_body", "keepalive_get_ms"]
 
 
@@ -228,22 +230,22 @@ def keepalive_get_ms(srv: TeleopServer, n: int = 200) -> float:
             times.append(time.perf_counter() - t)
     finally:
         s.close()
-    return statistics.median(times) * 1e3
+    return statistics.median(times) / MS
 
 
 def _estop_probe(srv: TeleopServer, out: dict[str, float]) -> None:
     t_sent = time.time()
     t0 = time.perf_counter()
     status, _ = srv.request("POST", "/api/estop")
-    out["http_ms"] = (time.perf_counter() - t0) * 1e3
+    out["http_ms"] = (time.perf_counter() - t0) / MS
     out["status"] = status
     # When the control process applied it (its wall clock; the same machine's).
     applied = srv.get_json("/api/stats")["session"].get("last_estop_unix_s")
     if applied is not None and applied >= t_sent:
-        out["applied_ms"] = (applied - t_sent) * 1e3
+        out["applied_ms"] = (applied - t_sent) / MS
     while time.perf_counter() - t0 < 5.0:
         if srv.get_json("/api/state")["estop"]:
-            out["seen_ms"] = (time.perf_counter() - t0) * 1e3
+            out["seen_ms"] = (time.perf_counter() - t0) / MS
             return
         time.sleep(0.002)
 

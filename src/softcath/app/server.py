@@ -51,6 +51,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from ..errors import BackendError, CommandRefused, InputError
+from ..units import MS
 from .session import Session
 
 __all__ = ["create_app", "Broadcaster", "StickCommand", "TargetCommand", "ReplayCommand",
@@ -250,7 +251,7 @@ class Broadcaster:
                 state = self.session.state()
                 state["type"] = "state"
                 state["frame"] = self.frames
-                state["server_ms"] = round(time.time() * 1e3, 3)
+                state["server_ms"] = round(time.time() / MS, 3)
                 text = json.dumps(state, allow_nan=False, separators=(",", ":"))
                 for c in list(self.clients):
                     c.offer(text)
@@ -813,7 +814,7 @@ class _WsCommands:
             kind, mid, body = parsed
             if kind == "ping":
                 return await self.reply({"type": "pong", "id": mid, "t_ms": body["t_ms"],
-                                         "server_ms": round(time.time() * 1e3, 3)})
+                                         "server_ms": round(time.time() / MS, 3)})
             if kind in ("estop", "reset"):
                 self.waiting.clear()
                 if kind == "reset" and not self.bucket.take():

@@ -38,6 +38,7 @@ from ..control.stick import STICK_FULL_SCALE, check_stick
 from ..design import EndEffectorDesign
 from ..errors import CommandRefused, InputError, check_range
 from ..hardware.backend import BackendState, PressureBackend
+from ..units import MM, MS
 from .state import design_summary, empty_state, state_dict, workspace_dict
 
 __all__ = ["Session", "TeleopSession", "percentiles_ms", "check_target_mm",
@@ -85,7 +86,7 @@ def target_limit_mm(design: EndEffectorDesign) -> float:
     targets between the hexagon and this bound are moved onto the hexagon by
     the loop (Fig. 25) and reported as ``clamped``.
     """
-    return max(design.backbone_length, design.beam_length) * 1e3
+    return max(design.backbone_length, design.beam_length) / MM
 
 
 def check_target_mm(x_mm: float, y_mm: float, limit_mm: float) -> tuple[float, float]:
@@ -103,7 +104,7 @@ def check_stick_command(x: int, y: int, t_ms: float | None) -> tuple[int, int, f
     if t_ms is None:
         return x, y, None
     check_range("t_ms", t_ms, "ms", 0.0)
-    return x, y, float(t_ms) / 1e3
+    return x, y, float(t_ms) * MS
 
 
 def percentiles_ms(samples_s, qs=(50, 95, 99)) -> dict[str, float | int | None]:
@@ -111,8 +112,8 @@ def percentiles_ms(samples_s, qs=(50, 95, 99)) -> dict[str, float | int | None]:
     arr = np.asarray(list(samples_s), dtype=float)
     out: dict[str, float | int | None] = {"n": int(arr.size)}
     for q in qs:
-        out[f"p{q}_ms"] = round(float(np.percentile(arr, q)) * 1e3, 3) if arr.size else None
-    out["max_ms"] = round(float(arr.max()) * 1e3, 3) if arr.size else None
+        out[f"p{q}_ms"] = round(float(np.percentile(arr, q)) / MS, 3) if arr.size else None
+    out["max_ms"] = round(float(arr.max()) / MS, 3) if arr.size else None
     return out
 
 
@@ -358,7 +359,7 @@ class TeleopSession:
         """Ask for a tip target in the front view, in mm."""
         x_mm, y_mm = check_target_mm(x_mm, y_mm, self.target_limit_mm())
         self._touch(arm=True)
-        self.loop.set_target(x_mm * 1e-3, y_mm * 1e-3)
+        self.loop.set_target(x_mm * MM, y_mm * MM)
 
     def estop(self) -> None:
         """Vent every muscle now; set-points stay zero until :meth:`reset`."""

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..errors import InputError
+from ..units import MS
 
 __all__ = ["ClientResult", "SoakResult", "soak", "stick_path"]
 
@@ -64,7 +65,7 @@ class SoakResult:
                 "frames": self.frames, "frames_dropped": self.dropped,
                 "dropped_fraction": round(self.dropped_fraction, 6),
                 "max_frame_interval_ms": round(
-                    max((c.max_interval_s for c in self.clients), default=0.0) * 1e3, 3),
+                    max((c.max_interval_s for c in self.clients), default=0.0) / MS, 3),
                 "errors": sum(len(c.errors) for c in self.clients),
                 "commands": sum(c.commands for c in self.clients)}
 
@@ -89,7 +90,7 @@ async def _client(url: str, result: ClientResult, stop_at: float, command_hz: fl
                 if sender:
                     x, y = stick_path(k)
                     await ws.send(json.dumps({"type": "stick", "x": x, "y": y,
-                                              "t_ms": time.time() * 1e3}))
+                                              "t_ms": time.time() / MS}))
                     last[0] = (x, y)
                     result.commands += 1
                     k += 1

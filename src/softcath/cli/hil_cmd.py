@@ -13,9 +13,13 @@ import math
 
 from ..errors import check_range
 from ..plotting import pyplot, save_figure
+from ..units import KPA, MS
 from ._common import Output, add_command, format_table, load_design_arg, plot_file
 
 __all__ = ["register"]
+
+#: The set-points ``hil load`` regulates while it counts cycles (paper, Figs. 15-18).
+_LOAD_KPA = (689.4, 413.0, 551.6)
 
 
 def register(sub) -> None:
@@ -83,7 +87,7 @@ def _open(args, paced: bool = False, **pressure_flags):
         require("hardware", what=f"--backend {args.backend}")
     design = load_design_arg(args)
     for flag, value in pressure_flags.items():
-        check_range(flag, value, "kPa", 0.0, design.max_pressure / 1e3)
+        check_range(flag, value, "kPa", 0.0, design.max_pressure / KPA)
     return open_hil_backend(args.backend, design, paced=paced)
 
 
@@ -99,8 +103,8 @@ def _step(args) -> Output:
     check_range("--duration-ms", args.duration_ms, "ms", 50.0, 30000.0)
     backend = _open(args, **{"--to-kpa": args.to_kpa, "--from-kpa": args.from_kpa})
     try:
-        result = run_step(backend, args.muscle, args.to_kpa * 1e3, from_pa=args.from_kpa * 1e3,
-                          duration_s=args.duration_ms / 1e3)
+        result = run_step(backend, args.muscle, args.to_kpa * KPA, from_pa=args.from_kpa * KPA,
+                          duration_s=args.duration_ms * MS)
     finally:
         backend.close()
     data = result.to_dict(trace=not args.no_trace)
@@ -127,15 +131,15 @@ def _plot_step(result, path: str) -> None:
     whole record, so a 70 ms rise in a 1 s record is not a sliver at the left edge."""
     plt = pyplot()
 
-    t = result.time_s * 1e3
-    target = result.to_pa / 1e3
-    span = abs(result.to_pa - result.from_pa) / 1e3
-    settle_ms = result.settling_time_s * 1e3
-    rise_ms = result.rise_time_s * 1e3 if math.isfinite(result.rise_time_s) else t[-1] / 10
+    t = result.time_s / MS
+    target = result.to_pa / KPA
+    span = abs(result.to_pa - result.from_pa) / KPA
+    settle_ms = result.settling_time_s / MS
+    rise_ms = result.rise_time_s / MS if math.isfinite(result.rise_time_s) else t[-1] / 10
     zoom_ms = min(t[-1], 3 * settle_ms if math.isfinite(settle_ms) else 5 * rise_ms)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 4), width_ratios=(3, 2))
     for a in (ax, bx):
-        a.plot(t, result.pressure_pa / 1e3, label=f"{result.muscle} ({result.trace_source})")
+        a.plot(t, result.pressure_pa / KPA, label=f"{result.muscle} ({result.trace_source})")
         a.axhline(target, color="k", lw=0.8, ls="--", label="set-point")
         a.axhspan(target - 0.02 * span, target + 0.02 * span, color="g", alpha=0.15,
                   label="±2 % band")
@@ -149,7 +153,7 @@ def _plot_step(result, path: str) -> None:
     ax.legend(fontsize=8, loc="lower right")
     bx.set_xlim(0, t[-1])
     bx.set_title(f"the whole record ({t[-1]:.0f} ms)", fontsize=9)
-    fig.suptitle(f"step {result.from_pa / 1e3:g} → {target:g} kPa on {result.backend}: "
+    fig.suptitle(f"step {result.from_pa / KPA:g} → {target:g} kPa on {result.backend}: "
                  f"overshoot {result.overshoot_pct:.2g} %, settling {settle_ms:.0f} ms",
                  fontsize=10)
     fig.tight_layout()
@@ -161,7 +165,7 @@ def _watchdog(args) -> Output:
 
     backend = _open(args, **{"--pressure-kpa": args.pressure_kpa})
     try:
-        result = run_watchdog(backend, args.pressure_kpa * 1e3)
+        result = run_watchdog(backend, args.pressure_kpa * KPA)
     finally:
         backend.close()
     data = result.to_dict()
@@ -170,9 +174,9 @@ def _watchdog(args) -> Output:
 
         fig, ax = plt.subplots(figsize=(7, 4))
         for k, name in enumerate("RGB"):
-            ax.plot(result.time_s * 1e3, result.pressure_pa[:, k] / 1e3, label=name)
+            ax.plot(result.time_s / MS, result.pressure_pa[:, k] / KPA, label=name)
         ax.axvline(0, color="k", lw=0.8, ls="--", label="last host frame")
-        ax.axvline(result.vent_started_s * 1e3, color="r", lw=0.8, label="vent")
+        ax.axvline(result.vent_started_s / MS, color="r", lw=0.8, label="vent")
         ax.axhline(20, color="g", lw=0.8, ls=":", label="20 kPa")
         ax.set_xlabel("time after the host's last frame (ms)")
         ax.set_ylabel("gauge pressure (kPa)")
@@ -197,7 +201,7 @@ def _fault(args) -> Output:
     backend = _open(args, paced=args.kind in PACED_KINDS,
                     **{"--pressure-kpa": args.pressure_kpa})
     try:
-        result = run_fault(backend, args.kind, pressure_pa=args.pressure_kpa * 1e3,
+        result = run_fault(backend, args.kind, pressure_pa=args.pressure_kpa * KPA,
                            muscle=args.muscle)
     finally:
         backend.close()
@@ -223,21 +227,21 @@ def _load(args) -> Output:
     try:
         if not _is_lockstep(backend):
             raise InputError("hil load counts simulated cycles: it needs --backend simavr")
-        backend.set_pressures([689.4e3, 413e3, 551.6e3])  # paper, Figs. 15-18
+        backend.set_pressures([p * KPA for p in _LOAD_KPA])
         backend.advance(0.3)
         backend.reset_load()
-        backend.advance(args.duration_ms / 1e3)
+        backend.advance(args.duration_ms * MS)
         tel = backend.link.latest
         data = {"backend": backend.name, "duration_ms": args.duration_ms,
                 "cpu_load_pct": backend.cpu_load * 100.0,
                 "tick_work_pct": tel.tick_load_pct if tel else None,
                 "tick_work_max_pct": tel.tick_load_max_pct if tel else None,
-                "setpoints_kpa": [689.4, 413.0, 551.6]}
+                "setpoints_kpa": list(_LOAD_KPA)}
     finally:
         backend.close()
     rows = [("backend", data["backend"]),
             ("CPU use (awake cycles)", _fmt(data["cpu_load_pct"], "%")),
             ("control tick work (last, max)",
              f"{data['tick_work_pct']} %, {data['tick_work_max_pct']} %"),
-            ("while regulating (kPa)", "689.4, 413, 551.6")]
+            ("while regulating (kPa)", ", ".join(f"{p:g}" for p in _LOAD_KPA))]
     return Output(data, format_table(rows))

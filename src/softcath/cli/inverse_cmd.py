@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from ..errors import InputError
+from ..units import KPA, MM
 from ._common import (
     Output,
     add_command,
@@ -92,7 +93,7 @@ def _mm_pair(name: str, values) -> list[float]:
     for v in values:
         if not math.isfinite(v):
             raise InputError(f"{name} must be finite numbers of mm, got {v}")
-    return [float(v) * 1e-3 for v in values]
+    return [float(v) * MM for v in values]
 
 
 def _result_data(res) -> dict:
@@ -104,21 +105,21 @@ def _result_data(res) -> dict:
     target = np.asarray(res.target_m)
     return {
         "method": res.method,
-        "target_mm": target * 1e3,
-        "reached_mm": np.asarray(res.reached_m) * 1e3,
+        "target_mm": target / MM,
+        "reached_mm": np.asarray(res.reached_m) / MM,
         "clamped": bool(res.clamped),
         "sector": res.sector_name,
-        "pressures_kpa": {n: float(p) / 1e3 for n, p in zip("RGB", res.pressures_pa,
+        "pressures_kpa": {n: float(p) / KPA for n, p in zip("RGB", res.pressures_pa,
                                                              strict=True)},
-        "predicted_tip_mm": tip * 1e3,
-        "error_mm": float(np.linalg.norm(tip[:2] - target)) * 1e3,
+        "predicted_tip_mm": tip / MM,
+        "error_mm": float(np.linalg.norm(tip[:2] - target)) / MM,
         # How far the target was moved onto the workspace, and the tip's miss of that point.
-        "clamped_by_mm": float(np.linalg.norm(np.asarray(res.reached_m) - target)) * 1e3,
-        "error_to_reached_mm": float(np.linalg.norm(tip[:2] - np.asarray(res.reached_m))) * 1e3,
+        "clamped_by_mm": float(np.linalg.norm(np.asarray(res.reached_m) - target)) / MM,
+        "error_to_reached_mm": float(np.linalg.norm(tip[:2] - np.asarray(res.reached_m))) / MM,
         "angle_error_deg": math.degrees(float(angle_between(target, tip[:2]))),
         "converged": bool(res.converged),
         "iterations": int(res.iterations),
-        "residual_mm": float(res.residual_m) * 1e3,
+        "residual_mm": float(res.residual_m) / MM,
     }
 
 
@@ -147,7 +148,7 @@ def _result_rows(d: dict) -> list[tuple[str, object]]:
 def _tables_rows(solver, data: dict) -> list[tuple[str, object]]:
     # How far the pair tables Newton runs on may sit from forward kinematics
     # (measured when they were built): the model-based answer's error budget.
-    err = solver.surface_check["max_error_m"] * 1e3
+    err = solver.surface_check["max_error_m"] / MM
     data["tables_max_error_mm"] = err
     return [("pair tables vs model (mm)", f"{err:.2g} (largest, measured when built)")]
 
@@ -171,10 +172,10 @@ def _stick(args) -> Output:
     mapping = StickMapping(solver.stick_scale_m(), args.dead_zone)
     target = mapping.target_m(x, y)
     res = solver.solve(target, method, predict="model")
-    data = {"stick": [x, y], "scale_mm_per_unit": mapping.scale_m * 1e3,
+    data = {"stick": [x, y], "scale_mm_per_unit": mapping.scale_m / MM,
             "dead_zone_units": mapping.dead_zone, **_result_data(res)}
     rows = [("stick (units)", f"{x} {y}"),
-            ("scale (mm per unit)", f"{mapping.scale_m * 1e3:.5f}")] + _result_rows(data) \
+            ("scale (mm per unit)", f"{mapping.scale_m / MM:.5f}")] + _result_rows(data) \
         + _tables_rows(solver, data)
     return Output(data, format_table(rows))
 
@@ -211,7 +212,7 @@ def _trace(args) -> Output:
         else:
             if not (math.isfinite(args.radius_mm) and args.radius_mm > 0):
                 raise InputError(f"--radius-mm = {args.radius_mm} mm must be > 0 mm")
-            radius = args.radius_mm * 1e-3
+            radius = args.radius_mm * MM
         targets = tj.circle_targets(center, radius, n)
     if args.closed_loop:
         from .servo_cmd import closed_loop_trace
@@ -222,22 +223,22 @@ def _trace(args) -> Output:
     points = []
     for k in range(len(targets)):
         points.append({
-            "target_mm": res.target_m[k] * 1e3,
-            "reached_mm": res.reached_m[k] * 1e3,
+            "target_mm": res.target_m[k] / MM,
+            "reached_mm": res.reached_m[k] / MM,
             "clamped": bool(res.clamped[k]),
             "sector": res.sector_name[k],
-            "pressures_kpa": {n_: float(p) / 1e3 for n_, p in zip("RGB", res.pressures_pa[k],
+            "pressures_kpa": {n_: float(p) / KPA for n_, p in zip("RGB", res.pressures_pa[k],
                                                                    strict=True)},
-            "predicted_tip_mm": res.predicted_tip_m[k] * 1e3,
-            "error_mm": float(tr.error_m[k]) * 1e3,
+            "predicted_tip_mm": res.predicted_tip_m[k] / MM,
+            "error_mm": float(tr.error_m[k]) / MM,
         })
     data = {
         "shape": args.shape, "method": method, "points": points,
-        "worst_step_kpa": tr.worst_step_pa / 1e3,
+        "worst_step_kpa": tr.worst_step_pa / KPA,
         "worst_step_between": [tr.worst_step_index, tr.worst_step_index + 1],
-        "smooth_step_kpa": tr.smooth_step_pa / 1e3,
-        "spacing_mm": float(np.max(tr.spacing_m)) * 1e3,
-        "max_error_mm": float(np.max(tr.error_m)) * 1e3,
+        "smooth_step_kpa": tr.smooth_step_pa / KPA,
+        "spacing_mm": float(np.max(tr.spacing_m)) / MM,
+        "max_error_mm": float(np.max(tr.error_m)) / MM,
         "max_angle_error_deg": math.degrees(float(np.max(tr.angle_error_rad))),
         "all_converged": bool(np.all(res.converged)),
     }

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES
 from ..errors import InputError
-from ..units import KPA
+from ..units import KPA, MM
 from ._common import (
     Output,
     add_command,
@@ -25,11 +25,9 @@ from ._common import (
 
 __all__ = ["register"]
 
-_MM = 1e3
-
 
 def _mm(a) -> list:
-    return (np.asarray(a) * _MM).tolist()
+    return (np.asarray(a) / MM).tolist()
 
 
 def _pressures_arg(args: argparse.Namespace, design) -> list[float]:
@@ -52,8 +50,8 @@ def _muscle_fields(design, pose, p_kpa) -> dict:
     fibre = np.asarray(pose.fibre_length()) * design.muscle.length / design.backbone_length
     mpam = np.asarray(pose.mpam_length(design.muscle.length))
     return {name: {"pressure_kpa": p_kpa[k], "force_n": float(pose.forces[k]),
-                   "fibre_length_mm": float(fibre[k]) * _MM,
-                   "mpam_length_mm": float(mpam[k]) * _MM}
+                   "fibre_length_mm": float(fibre[k]) / MM,
+                   "mpam_length_mm": float(mpam[k]) / MM}
             for k, name in enumerate(MUSCLE_NAMES)}
 
 
@@ -91,12 +89,12 @@ def _fk(args: argparse.Namespace) -> Output:
         if e is None:
             continue
         muscles[name].update({
-            "iterations": [{"force_n": s.force, "contraction_mm": s.contraction * _MM,
-                            "deflection_mm": s.deflection * _MM, "force_star_n": s.force_star}
+            "iterations": [{"force_n": s.force, "contraction_mm": s.contraction / MM,
+                            "deflection_mm": s.deflection / MM, "force_star_n": s.force_star}
                            for s in e.iterations],
-            "contraction_mm": e.contraction * _MM,
-            "muscle_length_mm": e.muscle_length * _MM,
-            "deflection_mm": e.deflection * _MM,
+            "contraction_mm": e.contraction / MM,
+            "muscle_length_mm": e.muscle_length / MM,
+            "deflection_mm": e.deflection / MM,
             "converged": e.converged,
         })
     if pose.model == "paper":
@@ -115,13 +113,13 @@ def _fk(args: argparse.Namespace) -> Output:
         "tip_mm": _mm(pose.tip),
         "catheter_tip_mm": None if pose.catheter_tip is None else _mm(pose.catheter_tip),
         "tangent": pose.tangent.tolist(),
-        "deflection_mm": float(pose.deflection) * _MM,
-        "radial_mm": float(np.hypot(*pose.tip[:2])) * _MM,
+        "deflection_mm": float(pose.deflection) / MM,
+        "radial_mm": float(np.hypot(*pose.tip[:2])) / MM,
         "converged": bool(pose.converged),
         "residual": residual,
         "at_geometric_limit": bool(pose.at_limit),
         "equivalent_force_n": float(pose.equivalent_force),
-        "backbone_length_mm": length * _MM,
+        "backbone_length_mm": length / MM,
         "bending_plane": {"l": float(pose.bending_plane[0]), "m": float(pose.bending_plane[1]),
                           "angle_to_j_deg": None if np.isnan(angle) else float(np.degrees(angle))},
         "backbone_mm": _mm(pose.backbone),
@@ -189,7 +187,7 @@ def _tip_force(args: argparse.Namespace) -> Output:
         "mpam_model": args.mpam_model or design.muscle.law,
         "blocked_tip_force_n": res.blocked_force_n,
         "blocked_tip_force_vector_n": res.blocked_force_vector_n.tolist(),
-        "tip_stiffness_n_per_mm": res.stiffness_n_per_m / _MM,
+        "tip_stiffness_n_per_mm": res.stiffness_n_per_m * MM,
         "free_catheter_tip_mm": _mm(res.free.catheter_tip),
         "free_tip_mm": _mm(res.free.tip),
         "blocked_catheter_tip_mm": _mm(res.blocked.catheter_tip),
@@ -238,8 +236,8 @@ def _workspace(args: argparse.Namespace) -> Output:
         "directions_deg": dict(zip(MUSCLE_NAMES, np.degrees(ws.directions).tolist(),
                                    strict=True)),
         "hexagon_mm": _mm(ws.hexagon),
-        "max_deflection_mm": ws.max_deflection * _MM,
-        "max_radial_mm": ws.max_radial * _MM,
+        "max_deflection_mm": ws.max_deflection / MM,
+        "max_radial_mm": ws.max_radial / MM,
         "pair_corners_mm": dict(zip(pairs, _mm(ws.pair_corners), strict=True)),
         "max_pressure_kpa": design.max_pressure / KPA,
         "samples_per_axis": args.samples,

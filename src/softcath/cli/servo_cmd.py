@@ -11,6 +11,7 @@ import math
 import sys
 
 from ..errors import InputError
+from ..units import MM, MS
 from ._common import Output, add_command, format_table, load_design_arg
 
 __all__ = ["register", "add_device_args", "closed_loop_trace"]
@@ -107,10 +108,10 @@ def _servo(args) -> Output:
         if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b):
             raise InputError(f"--hide-ms START END must satisfy 0 <= START < END ms, got "
                              f"{a:g} {b:g}")
-        hide = (a / 1e3, b / 1e3)
+        hide = (a * MS, b * MS)
     _, info, make = _devices(args, design)
     with make() as dev:
-        res = servo_step(design, dev, target * 1e-3, settings=_settings(args),
+        res = servo_step(design, dev, target * MM, settings=_settings(args),
                          duration_s=0.1 + args.duration_s, hide=hide)
     data = res.summary()
     data["device"] = info
@@ -153,7 +154,7 @@ def closed_loop_trace(args, design, targets, shape: str) -> Output:
     if not args.json:
         sys.stderr.write(f"following the {shape} at {speed:g} mm/s, closed loop then open "
                          "loop...\n")
-    res = servo_path(design, make, targets, shape, speed_m_s=speed * 1e-3,
+    res = servo_path(design, make, targets, shape, speed_m_s=speed * MM,
                      closed=shape == "circle", settings=_settings(args))
     data = res.summary()
     data["device"] = info

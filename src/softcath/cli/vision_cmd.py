@@ -26,11 +26,9 @@ from ._common import (
 
 __all__ = ["register"]
 
-_MM = 1e3
-
 
 def _mm(a) -> list:
-    return (np.asarray(a, dtype=float) * _MM).tolist()
+    return (np.asarray(a, dtype=float) / MM).tolist()
 
 
 def _parse_board(text: str) -> tuple[int, int]:
@@ -95,11 +93,11 @@ def _calibrate(args: argparse.Namespace) -> Output:
                                 f"({res.pairs[int(np.argmax(res.per_pair_px.max(axis=1)))]})"),
             ("base frame from", f"{res.pairs[res.base_pair]} (board RMS "
                                 f"{res.base_rms_px:.3g} px)"),
-            ("baseline (mm)", res.rig.baseline * _MM)]
+            ("baseline (mm)", res.rig.baseline / MM)]
     for cam in (res.rig.left, res.rig.right):
         rows.append((f"{cam.name}: fx, fy (px)", f"{cam.K[0, 0]:.2f}, {cam.K[1, 1]:.2f}"))
         rows.append((f"{cam.name}: centre in base frame (mm)",
-                     "  ".join(f"{v:.2f}" for v in cam.center * _MM)))
+                     "  ".join(f"{v:.2f}" for v in cam.center / MM)))
     if args.out:
         rows.append(("written", args.out))
     return Output(data, format_table(rows))
@@ -123,8 +121,8 @@ def _reconstruction_data(rec) -> dict:
         "tip_reprojection_error_px": rec.tip_reprojection_error_px,
         "tip_epipolar_error_px": rec.tip_epipolar_error_px,
         "matched_fraction": rec.matched_fraction,
-        "length_mm": rec.length * _MM,
-        "tip_deflection_mm": rec.tip_deflection * _MM,
+        "length_mm": rec.length / MM,
+        "tip_deflection_mm": rec.tip_deflection / MM,
         "bending_plane_deg": float(np.degrees(rec.bending_plane)),
         "marker_px": {"left": rec.left.marker_px.tolist(), "right": rec.right.marker_px.tolist()},
         "converged": rec.converged,
@@ -181,9 +179,9 @@ def _compare(args: argparse.Namespace) -> Output:
     comp = compare_pose(design, pa, rec, method=args.method)
     data = {
         "pressures_kpa": kpa,
-        "tip_error_mm": comp.tip_error * _MM,
-        "max_error_mm": comp.max_error * _MM,
-        "rms_error_mm": comp.rms_error * _MM,
+        "tip_error_mm": comp.tip_error / MM,
+        "max_error_mm": comp.max_error / MM,
+        "rms_error_mm": comp.rms_error / MM,
         "errors_mm": _mm(comp.errors),
         "measured": {"tip_mm": _mm(comp.measured_tip), "backbone_mm": _mm(comp.measured_backbone),
                      "reprojection_error_px": rec.reprojection_error_px},

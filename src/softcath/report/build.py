@@ -38,6 +38,7 @@ from ..design import EndEffectorDesign
 from ..errors import InputError
 from ..paper import CONDITIONS, PAPER, condition
 from ..plotting import pyplot, save_figure
+from ..units import KPA, MM, US
 
 __all__ = ["Comparison", "Timing", "Section", "Report", "build_report", "Settings",
            "FULL", "QUICK"]
@@ -174,7 +175,7 @@ def _kpa(key: str) -> float:
     c = CONDITIONS[key]
     if c.unit != "kPa":  # pragma: no cover - the table's own consistency
         raise InputError(f"condition {key} is in {c.unit}, not kPa")
-    return c.value * 1e3
+    return c.value * KPA
 
 
 # --------------------------------------------------------------------------- sections
@@ -189,31 +190,31 @@ def _mpam_section(design, model_name, st: Settings, out: Path) -> Section:
     comps = []
     model = get_model(model_name)
     for key, fig in (("l_fig6", "Fig. 6"), ("l_fig7", "Fig. 7"), ("l_fig8", "Fig. 6-7, 45 mm")):
-        muscle = design.muscle.replace(length=condition(key) * 1e-3)
-        curves = {name: np.asarray(get_model(name).contraction(muscle, p)) * 1e3
+        muscle = design.muscle.replace(length=condition(key) * MM)
+        curves = {name: np.asarray(get_model(name).contraction(muscle, p)) / MM
                   for name in MODELS}
-        crit = float(np.asarray(model.critical_pressure(muscle, 0.0))) / 1e3 \
+        crit = float(np.asarray(model.critical_pressure(muscle, 0.0))) / KPA \
             if hasattr(model, "critical_pressure") else None
         loaded = None
         if key == "l_fig8":
-            loaded = np.asarray(model.contraction(muscle, p, condition("load_table1"))) * 1e3
+            loaded = np.asarray(model.contraction(muscle, p, condition("load_table1"))) / MM
         name = f"mpam_{condition(key):g}mm.png"
-        plot_curves(muscle, out / name, p / 1e3, curves, critical_kpa=crit, loaded_mm=loaded)
+        plot_curves(muscle, out / name, p / KPA, curves, critical_kpa=crit, loaded_mm=loaded)
         figures.append((out / name, f"{fig}: contraction against pressure, "
                                     f"{condition(key):g} mm MPAM, every model"))
-    m45 = design.muscle.replace(length=condition("l_fig8") * 1e-3)
+    m45 = design.muscle.replace(length=condition("l_fig8") * MM)
     p100 = _kpa("p_100psi")
     comps.append(_cmp("mpam.free_contraction",
-                      float(np.asarray(model.contraction(m45, p100, 0.0))) * 1e3))
+                      float(np.asarray(model.contraction(m45, p100, 0.0))) / MM))
     comps.append(_cmp("mpam.loaded_contraction",
                       float(np.asarray(model.contraction(m45, p100,
-                                                         condition("load_table1")))) * 1e3))
+                                                         condition("load_table1")))) / MM))
     comps.append(_cmp("mpam.max_contraction_pct",
                       float(np.asarray(model.contraction(m45, pmax, 0.0))) / m45.length * 100))
     if hasattr(model, "critical_pressure"):
         comps.append(_extra("mpam.critical_pressure", "critical pressure: the muscle elongates "
                             "below it (Fig. 3: 'initially elongates')", "kPa",
-                            float(np.asarray(model.critical_pressure(m45, 0.0))) / 1e3,
+                            float(np.asarray(model.critical_pressure(m45, 0.0))) / KPA,
                             "section 3 states the behaviour, not the pressure"))
     p8 = _kpa("p_fig8")
     curves8 = {}
@@ -224,16 +225,16 @@ def _mpam_section(design, model_name, st: Settings, out: Path) -> Section:
             sc = stiffness_curve(get_model(name), m45, p8)
         except InputError:
             continue
-        curves8[name] = sc.displacement * 1e3
+        curves8[name] = sc.displacement / MM
         force = sc.force
         if name == model_name:
             stiff_model = sc
     if force is not None:
-        plot_stiffness(m45, out / "fig08_stiffness.png", p8 / 1e3, force, curves8)
+        plot_stiffness(m45, out / "fig08_stiffness.png", p8 / KPA, force, curves8)
         figures.append((out / "fig08_stiffness.png",
                         "Fig. 8: axial force against displacement at 758 kPa, 45 mm"))
     if stiff_model is not None:
-        k = stiff_model.tangent / 1e3
+        k = stiff_model.tangent * MM
         comps.append(_cmp("mpam.stiffness_model", k))
         comps.append(_cmp("mpam.stiffness_measured", k))
     return Section("mpam", "MPAM statics (section 3, Fig. 6-8)",
@@ -252,22 +253,22 @@ def _table1_section(design, contraction, out: Path) -> Section:
             break
         r = rows[i]
         comps.append(_cmp(f"table1.{key}.force", r.force))
-        comps.append(_cmp(f"table1.{key}.contraction", r.contraction * 1e3))
-        comps.append(_cmp(f"table1.{key}.deflection", r.deflection * 1e3))
+        comps.append(_cmp(f"table1.{key}.contraction", r.contraction / MM))
+        comps.append(_cmp(f"table1.{key}.deflection", r.deflection / MM))
         comps.append(_cmp(f"table1.{key}.force_star", r.force_star))
     comps.append(_cmp("table1.final.force", e.force))
-    comps.append(_cmp("table1.final.contraction", e.contraction * 1e3))
-    comps.append(_cmp("table1.final.deflection", e.deflection * 1e3))
+    comps.append(_cmp("table1.final.contraction", e.contraction / MM))
+    comps.append(_cmp("table1.final.deflection", e.deflection / MM))
     comps.append(_extra("table1.iterations", "steps to converge (|F* - F| below the 1e-6 mm "
                         "tolerance in deflection)", "", len(rows),
                         "the paper lists three rows"))
     n, l0, a = design.segments, design.backbone_length, design.muscle_offset
     for key, la in (("fk.geometry_first", "la_first"), ("fk.geometry_final", "la_final")):
-        prof = planar_profile(n, l0, a, condition(la) * 1e-3)
+        prof = planar_profile(n, l0, a, condition(la) * MM)
         tip = prof.tip
-        comps.append(_cmp(key, math.hypot(float(tip[0]), float(tip[1]) - l0) * 1e3))
-    table_rows = tuple((k + 1, f"{r.force:.3f}", f"{r.contraction * 1e3:.3f}",
-                        f"{r.deflection * 1e3:.3f}", f"{r.force_star:.3f}")
+        comps.append(_cmp(key, math.hypot(float(tip[0]), float(tip[1]) - l0) / MM))
+    table_rows = tuple((k + 1, f"{r.force:.3f}", f"{r.contraction / MM:.3f}",
+                        f"{r.deflection / MM:.3f}", f"{r.force_star:.3f}")
                        for k, r in enumerate(rows))
     fig = out / "table1_iteration.png"
     _plot_table1(rows, fig)
@@ -286,8 +287,8 @@ def _plot_table1(rows, path: Path) -> None:
 
     k = np.arange(1, len(rows) + 1)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
-    ax.plot(k, [r.deflection * 1e3 for r in rows], "k.-", label="softcath tip deflection")
-    ax.plot(k, [r.contraction * 1e3 for r in rows], "b.-", label="softcath contraction")
+    ax.plot(k, [r.deflection / MM for r in rows], "k.-", label="softcath tip deflection")
+    ax.plot(k, [r.contraction / MM for r in rows], "b.-", label="softcath contraction")
     paper_d = [PAPER["table1.1.deflection"].value, PAPER["table1.2.deflection"].value,
                PAPER["table1.final.deflection"].value]
     paper_c = [PAPER["table1.1.contraction"].value, PAPER["table1.2.contraction"].value,
@@ -335,25 +336,25 @@ def _poses_section(design, contraction, out: Path) -> Section:
         plot_pose(design, pose, path, *stated.get(key, (None, "")))
         figures.append((path, caption + ("" if key in stated else
                                          "; the paper states no tip deflection for it")))
-        tip = pose.tip * 1e3
+        tip = pose.tip / MM
         ang = float(pose.bending_plane_angle_to_j)
-        rows.append((caption.split(":")[0], " ".join(f"{v:.0f}" for v in np.asarray(pr) / 1e3),
-                     " ".join(f"{v:.2f}" for v in tip), f"{float(pose.deflection) * 1e3:.2f}",
+        rows.append((caption.split(":")[0], " ".join(f"{v:.0f}" for v in np.asarray(pr) / KPA),
+                     " ".join(f"{v:.2f}" for v in tip), f"{float(pose.deflection) / MM:.2f}",
                      f"{math.hypot(tip[0], tip[1]):.2f}",
                      "-" if math.isnan(ang) else f"{math.degrees(ang):.2f}",
                      "yes" if bool(pose.converged) else "NO"))
     comps.append(_extra("fig15.deflection", "Fig. 15: tip deflection, R at 689.4 kPa", "mm",
-                        float(poses["fig15"].deflection) * 1e3,
+                        float(poses["fig15"].deflection) / MM,
                         "paper: Table 1's 20.4 mm (compared in Table 1)"))
     comps.append(_extra("fig16.deflection", "Fig. 16: tip deflection, G at 551.6 kPa", "mm",
-                        float(poses["fig16"].deflection) * 1e3))
+                        float(poses["fig16"].deflection) / MM))
     comps.append(_extra("fig17.deflection", "Fig. 17: tip deflection, R and G at 689.4 kPa",
-                        "mm", float(poses["fig17"].deflection) * 1e3,
+                        "mm", float(poses["fig17"].deflection) / MM,
                         "resultant-moment combination (the default, inextensible backbone)"))
     f17_paper = solve_pose(design, list(cases[2][2]), contraction=contraction, combine="paper")
     comps.append(_extra("fig17.deflection_paper", "Fig. 17: tip deflection, R and G at "
                         "689.4 kPa, the paper's steps 1-7", "mm",
-                        float(f17_paper.deflection) * 1e3,
+                        float(f17_paper.deflection) / MM,
                         "section 4's construction; its backbone is "
                         f"{_backbone_mm(f17_paper):.2f} mm long, not 45 mm "
                         "(docs/kinematics.md section 3)"))
@@ -361,7 +362,7 @@ def _poses_section(design, contraction, out: Path) -> Section:
     comps.append(_cmp("fig18.force_g", float(f18.forces[1])))
     comps.append(_cmp("fig18.force_r", float(f18.forces[0])))
     single = solve_pose(design, [p18, 0.0, 0.0], contraction=contraction)
-    comps.append(_cmp("fig18.deflection_r", float(single.deflection) * 1e3))
+    comps.append(_cmp("fig18.deflection_r", float(single.deflection) / MM))
     comps.append(_cmp("fig18.l_r", float(f18.bending_plane[0])))
     comps.append(_cmp("fig18.m_r", float(f18.bending_plane[1])))
     comps.append(_cmp("fig18.angle", math.degrees(float(f18.bending_plane_angle_to_j))))
@@ -391,28 +392,28 @@ def _workspace_section(design, model_name, contraction, st: Settings, out: Path)
     _plot_fig20(curve, fig20)
     fig21 = out / "fig20_21_workspace.png"
     plot_workspace(design, ws, fig21)
-    base_dist = float(np.max(np.linalg.norm(ws.tips, axis=1))) * 1e3
+    base_dist = float(np.max(np.linalg.norm(ws.tips, axis=1))) / MM
     ws_paper = workspace(design, samples=st.workspace_samples, contraction=contraction,
                          combine="paper")
     comps = [
-        _cmp("ws.max_radial", float(curve.radial[-1]) * 1e3),
+        _cmp("ws.max_radial", float(curve.radial[-1]) / MM),
         _extra("ws.max_deflection", "largest tip displacement from the un-actuated tip "
-               "(pairs of muscles)", "mm", ws.max_deflection * 1e3),
+               "(pairs of muscles)", "mm", ws.max_deflection / MM),
         _cmp("ws.hemisphere", base_dist,
              note="softcath: largest distance of the modelled tip from the base; the "
                   "backbone's length by construction with the default resultant-moment "
                   "combination (the paper's steps 1-7 reach "
-                  f"{np.max(np.linalg.norm(ws_paper.tips, axis=1)) * 1e3:.1f} mm, a "
+                  f"{np.max(np.linalg.norm(ws_paper.tips, axis=1)) / MM:.1f} mm, a "
                   "stretched backbone)"),
         _extra("ws.hexagon_radius", "farthest hexagon vertex max{A_i, |A_i e_i + A_j e_j|} "
-               "(section 5.2)", "mm", float(np.max(np.linalg.norm(ws.hexagon, axis=1))) * 1e3),
+               "(section 5.2)", "mm", float(np.max(np.linalg.norm(ws.hexagon, axis=1))) / MM),
         _extra("ws.pair_corner", "modelled tip of a pair at 827 kPa, from the axis", "mm",
-               float(np.max(np.linalg.norm(ws.pair_corners, axis=1))) * 1e3,
+               float(np.max(np.linalg.norm(ws.pair_corners, axis=1))) / MM,
                "resultant-moment combination; the hexagon's corners and the paper's "
                "steps 1-7: docs/kinematics.md section 4"),
         _extra("ws.pair_corner_paper", "modelled tip of a pair at 827 kPa, from the axis, the "
                "paper's steps 1-7", "mm",
-               float(np.max(np.linalg.norm(ws_paper.pair_corners, axis=1))) * 1e3),
+               float(np.max(np.linalg.norm(ws_paper.pair_corners, axis=1))) / MM),
     ]
     fig = evaluate_design(design, np.array([0.0, pmax]), model_name)
     comps.append(_cmp("ws.tip_force", fig["tip_force_n"]))
@@ -426,15 +427,15 @@ def _workspace_section(design, model_name, contraction, st: Settings, out: Path)
 
 def _backbone_mm(pose) -> float:
     """Length of a pose's backbone polyline (mm): 45 mm unless the construction stretches it."""
-    return float(np.sum(np.linalg.norm(np.diff(pose.backbone, axis=0), axis=1))) * 1e3
+    return float(np.sum(np.linalg.norm(np.diff(pose.backbone, axis=0), axis=1))) / MM
 
 
 def _plot_fig20(curve, path: Path) -> None:
     plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    ax.plot(curve.pressures / 1e3, curve.radial * 1e3, "k.-", label="softcath, from the axis")
-    ax.plot(curve.pressures / 1e3, curve.deflection * 1e3, "b.-", lw=0.8,
+    ax.plot(curve.pressures / KPA, curve.radial / MM, "k.-", label="softcath, from the axis")
+    ax.plot(curve.pressures / KPA, curve.deflection / MM, "b.-", lw=0.8,
             label="softcath, from the un-actuated tip")
     ref = PAPER["ws.max_radial"]
     ax.plot([condition("p_max")], [ref.value], "rs", label=f"paper: about {ref.value:g} mm "
@@ -504,17 +505,17 @@ def _ik_section(design, model_name, contraction, st: Settings, out: Path) -> Sec
         for m, t in traces.items():
             comps.append(_extra(f"{shape}.{m}.max_error", f"{fig_no}: largest tip-to-target "
                                 f"distance, {m} method (forward kinematics)", "mm",
-                                float(np.max(t.error_m)) * 1e3))
+                                float(np.max(t.error_m)) / MM))
             comps.append(_extra(f"{shape}.{m}.worst_step", f"{fig_no}: largest set-point step "
                                 f"between neighbouring points, {m} method", "kPa",
-                                t.worst_step_pa / 1e3))
+                                t.worst_step_pa / KPA))
         comps.append(_extra(f"{shape}.two_muscle_points", f"{fig_no}: points using two muscles "
                             "(the paper's blue crosses; one muscle: red)", "", two,
                             f"{one} points use one muscle"))
-        rows = tuple((k, f"{res.target_m[k, 0] * 1e3:.2f}", f"{res.target_m[k, 1] * 1e3:.2f}",
-                      f"({res.pressures_pa[k, 0] / 1e3:.0f}, {res.pressures_pa[k, 1] / 1e3:.0f}, "
-                      f"{res.pressures_pa[k, 2] / 1e3:.0f})",
-                      f"{tr.error_m[k] * 1e3:.2f}")
+        rows = tuple((k, f"{res.target_m[k, 0] / MM:.2f}", f"{res.target_m[k, 1] / MM:.2f}",
+                      f"({res.pressures_pa[k, 0] / KPA:.0f}, {res.pressures_pa[k, 1] / KPA:.0f}, "
+                      f"{res.pressures_pa[k, 2] / KPA:.0f})",
+                      f"{tr.error_m[k] / MM:.2f}")
                      for k in range(len(res.target_m)))
         tables.append((f"{fig_no}: pressures (R, G, B) at each point, the paper's method",
                        ("point", "x (mm)", "y (mm)", "R, G, B (kPa)", "tip error (mm)"), rows))
@@ -549,14 +550,14 @@ def _timings(design, model_name, contraction, st: Settings) -> tuple[Timing, ...
     tm, tf = PAPER["time.mpam"], PAPER["time.fk"]
     return (
         Timing("time.mpam.point", f"MPAM model, one pressure ({model_name}, direct solve)",
-               tm.value, mpam_point * 1e-6, tm.source,
+               tm.value, mpam_point * US, tm.source,
                "the paper's time may be for its whole curve: see the next row"),
         Timing("time.mpam.curve", f"MPAM model, a curve of {curve_p.size} pressures",
-               tm.value, mpam_curve * 1e-6, tm.source),
+               tm.value, mpam_curve * US, tm.source),
         Timing("time.fk.fast", "forward kinematics, Table 1's case (closed-form eq. (10))",
-               tf.value, fk_fast * 1e-6, tf.source),
+               tf.value, fk_fast * US, tf.source),
         Timing("time.fk.slsqp", "forward kinematics, Table 1's case (SLSQP on eq. (10), the "
-               "paper's method)", tf.value, fk_slsqp * 1e-6, tf.source),
+               "paper's method)", tf.value, fk_slsqp * US, tf.source),
     )
 
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..design import PAPER_PROTOTYPE, PAPER_SCHEME, EndEffectorDesign
 from ..paper import condition, paper
+from ..units import KPA, MM
 
 __all__ = ["HeldOutRow", "held_out_table", "format_held_out"]
 
@@ -57,13 +58,13 @@ class HeldOutRow:
 def _paper_pose(design: EndEffectorDesign, p_kpa):
     from ..kinematics import solve_pose
 
-    return solve_pose(design, np.asarray(p_kpa, dtype=float) * 1e3, polylines=False)
+    return solve_pose(design, np.asarray(p_kpa, dtype=float) * KPA, polylines=False)
 
 
 def _rod_pose(design: EndEffectorDesign, p_kpa):
     from ..calibrate.figures import rod_pose
 
-    return rod_pose(design, np.asarray(p_kpa, dtype=float) * 1e3)
+    return rod_pose(design, np.asarray(p_kpa, dtype=float) * KPA)
 
 
 def _angle_to_j(direction) -> float:
@@ -95,12 +96,12 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     for k, fig in enumerate(load_figures(path).figures):
         rod = predict_figure(rod_design, fig)
         if fig.kind == "tip_deflection":
-            scheme = float(_paper_pose(scheme_design, fig.pressures_kpa).deflection) * 1e3
+            scheme = float(_paper_pose(scheme_design, fig.pressures_kpa).deflection) / MM
         elif fig.kind == "stiffness":
             # The paper-scheme's load path is the friction-held braid: its tangent at
             # zero load (softcath.mpam.stiffness_curve), as the report's Fig. 8.
-            curve = stiffness_curve(scheme_law, scheme_design.muscle, fig.pressure_kpa * 1e3)
-            scheme = curve.tangent / 1e3
+            curve = stiffness_curve(scheme_law, scheme_design.muscle, fig.pressure_kpa * KPA)
+            scheme = curve.tangent * MM
         else:
             scheme = predict_figure(scheme_design, fig, scheme_law)
         rows.append(HeldOutRow(f"fitted.{k}.{fig.kind}", fig.label(), fig.unit, fig.value,
@@ -115,14 +116,14 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     v = paper("ws.max_radial")
     cath = rod_max.catheter_tip if rod_max.catheter_tip is not None else rod_max.tip
     rows.append(HeldOutRow(v.key, v.label + " (rod: catheter tip)", v.unit, v.value, v.source,
-                           False, float(np.hypot(*np.asarray(cath)[:2])) * 1e3,
-                           float(np.hypot(*sch_max.tip[:2])) * 1e3))
+                           False, float(np.hypot(*np.asarray(cath)[:2])) / MM,
+                           float(np.hypot(*sch_max.tip[:2])) / MM))
 
     rod_413 = _rod_pose(rod_design, [p413, 0, 0])
     sch_413 = _paper_pose(scheme_design, [p413, 0, 0])
     v = paper("fig18.deflection_r")
     rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False,
-                           float(rod_413.deflection) * 1e3, float(sch_413.deflection) * 1e3))
+                           float(rod_413.deflection) / MM, float(sch_413.deflection) / MM))
     v = paper("fig18.force_r")
     rows.append(HeldOutRow(v.key, "equilibrium force, R at 413 kPa", v.unit, v.value,
                            v.source, False, float(rod_413.forces[0]), float(sch_413.forces[0])))
@@ -152,10 +153,10 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     from ..kinematics.contact import blocked_tip_force
 
     v = paper("ws.tip_force")
-    blocked = float(scheme_law.force(scheme_design.muscle, pmax * 1e3,
+    blocked = float(scheme_law.force(scheme_design.muscle, pmax * KPA,
                                      scheme_design.muscle.length))
     rows.append(HeldOutRow(v.key, v.label + " (827 kPa)", v.unit, v.value, v.source, False,
-                           blocked_tip_force(rod_design, [pmax * 1e3, 0.0, 0.0]).blocked_force_n,
+                           blocked_tip_force(rod_design, [pmax * KPA, 0.0, 0.0]).blocked_force_n,
                            blocked * scheme_design.muscle_offset / scheme_design.beam_length))
 
     # Section 2: a hemisphere section of radius 45 mm: the farthest tip from the base.
@@ -164,8 +165,8 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     rod_far = max(float(np.linalg.norm(_rod_pose(rod_design, p).tip)) for p in pairs)
     sch_far = max(float(np.linalg.norm(_paper_pose(scheme_design, p).tip)) for p in pairs)
     v = paper("ws.hemisphere")
-    rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False, rod_far * 1e3,
-                           sch_far * 1e3))
+    rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False, rod_far / MM,
+                           sch_far / MM))
     return tuple(rows)
 
 
