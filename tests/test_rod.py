@@ -368,3 +368,30 @@ def test_workspace_cli_on_the_rod(capsys, tmp_path):
                     np.degrees(np.angle(np.exp(1j * np.asarray(D.muscle_angles)))), atol=1e-6)
     one = uniform_result(D, solve_uniform(D, [[827 * KPA, 0, 0]]), single=True)
     assert reach[0] == pytest.approx(np.hypot(*one.tip[:2]) * 1e3, abs=0.05)
+
+
+def test_fast_table_is_cached_on_disk(tmp_path, monkeypatch):
+    from softcath.kinematics import rod_fast
+
+    monkeypatch.setenv("SOFTCATH_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(rod_fast, "_TABLES", {})
+    said = []
+    built = rod_fast.rod_table(D, progress=said.append)
+    assert said and "fast table" in said[0]              # a build says so
+    name = rod_fast.cache_name(D)
+    assert (tmp_path / f"{name}.npz").exists()
+    assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]   # no temp left
+    # a new process (an empty memory cache) reads it back without building
+    monkeypatch.setattr(rod_fast, "_TABLES", {})
+    said.clear()
+    again = rod_fast.rod_table(D, progress=said.append)
+    assert said == [] and again is not built
+    p = [500 * KPA, 120 * KPA, 0.0]
+    assert again.tip(p) == built.tip(p) and again.max_error_m == built.max_error_m
+    # another design or law is another file; a damaged file is rebuilt, not read
+    assert rod_fast.cache_name(D.replace(muscle_offset=3.0e-3)) != name
+    assert rod_fast.cache_name(D, "braid-energy") != name
+    (tmp_path / f"{name}.npz").write_bytes(b"PK\x03\x04 cut short")
+    monkeypatch.setattr(rod_fast, "_TABLES", {})
+    rebuilt = rod_fast.rod_table(D, progress=said.append)
+    assert said and rebuilt.tip(p) == built.tip(p)

@@ -44,6 +44,7 @@ __all__ = [
     "save_design",
     "design_to_dict",
     "design_from_dict",
+    "design_key",
     "flexural_rigidity_from_tip_load",
     "coil_spring_rigidities",
     "SpringRigidities",
@@ -392,6 +393,16 @@ def _section_from_dict(cls, data: dict[str, Any], section: str) -> dict[str, Any
 def design_to_dict(design: EndEffectorDesign) -> dict[str, Any]:
     """The design as nested dicts in the file units (mm, kPa, MPa, degrees)."""
     return {"end_effector": _section_to_dict(design), "muscle": _section_to_dict(design.muscle)}
+
+
+def design_key(design: EndEffectorDesign, **extra: Any) -> str:
+    """A stable hex key (24 digits) of the design and any extra settings (what a cache is of)."""
+    import hashlib
+    import json
+
+    payload = {"design": design_to_dict(design), "extra": extra}
+    text = json.dumps(payload, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
 def design_from_dict(data: dict[str, Any]) -> EndEffectorDesign:

@@ -8,14 +8,18 @@ that Python's ``open`` would give. An existing file keeps the mode it has.
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 from .errors import InputError
 
 __all__ = ["cache_dir", "PRIVATE", "GROUP_READABLE", "create_private", "write_private_text",
-           "is_sqlite_file", "refuse_same_file"]
+           "is_sqlite_file", "refuse_same_file", "source_fingerprint", "load_arrays",
+           "save_arrays"]
 
 #: Owner read/write: recordings and CSV exports.
 PRIVATE = 0o600
@@ -125,3 +129,71 @@ package and the benchmark's last timings live there.
         if _writable(path):
             return path
     raise OSError("no writable cache directory; set SOFTCATH_CACHE_DIR")
+
+
+# --------------------------------------------------------------------------- cached arrays
+
+def source_fingerprint(*module_names: str) -> str:
+    """SHA-256 (16 hex digits) of the source files of the named packages or modules.
+
+    A cached table depends on the code that made it as much as on the design;
+    hashing the source makes a cache written by other code miss.
+    """
+    h = hashlib.sha256()
+    for name in module_names:
+        module = importlib.import_module(name)
+        files: list[Path] = []
+        if hasattr(module, "__path__"):
+            for root in module.__path__:
+                files.extend(sorted(Path(root).rglob("*.py")))
+        elif getattr(module, "__file__", None):
+            files.append(Path(module.__file__))
+        for path in files:
+            h.update(path.name.encode())
+            h.update(path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def load_arrays(name: str):
+    """The numpy arrays cached under ``name`` (a dict), or None if absent or unreadable."""
+    import numpy as np
+
+    try:
+        path = cache_dir() / f"{name}.npz"
+    except OSError:
+        return None
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
+        return None  # a damaged, cut-short or foreign file: the caller rebuilds it
+
+
+def save_arrays(name: str, arrays) -> Path | None:
+    """Store a dict of numpy arrays under ``name`` atomically; None if there is nowhere to write.
+
+    The arrays go to a private temporary file in the cache directory, which is
+    then renamed over ``name``: two processes building the same table never
+    read each other's half-written file, and a build cut short leaves none.
+    """
+    import numpy as np
+
+    try:
+        directory = cache_dir()
+    except OSError:
+        return None
+    path = directory / f"{name}.npz"
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{name}-", suffix=".npz")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        return None
+    return path

@@ -259,6 +259,11 @@ def _fmt_value(v: float) -> str:
 
 def run_handler(args: argparse.Namespace) -> int:
     """Run the chosen subcommand, print its output, map errors to exit statuses."""
+    from ..kinematics import rod_fast
+
+    # A first use of the rod model on a design builds its fast table (seconds to
+    # minutes, then kept on disk): say so on stderr, where progress goes.
+    rod_fast.build_progress = lambda msg: sys.stderr.write(f"softcath: {msg}\n")
     try:
         check_extras(args)
         out = args.handler(args)

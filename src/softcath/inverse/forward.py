@@ -84,18 +84,11 @@ class KinematicsForward:
         self._rod_table = None
 
     def _table(self):
-        """The rod's table: from the disk cache when there, else built and stored."""
+        """The rod's table (:func:`~softcath.kinematics.rod_fast.rod_table`)."""
         if self._rod_table is None:
-            from ..kinematics.rod_fast import RodTable
-            from .cache import design_key, load_arrays, save_arrays
+            from ..kinematics.rod_fast import rod_table
 
-            name = "rodtable-" + design_key(self.design, model_id=self.model_id)
-            arrays = load_arrays(name)
-            if arrays is not None:
-                self._rod_table = RodTable.from_arrays(self.design, arrays)
-            else:
-                self._rod_table = RodTable(self.design)
-                save_arrays(name, self._rod_table.arrays())
+            self._rod_table = rod_table(self.design)
         return self._rod_table
 
     def _result(self, pressures_pa):

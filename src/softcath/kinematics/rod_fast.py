@@ -11,11 +11,20 @@ its tangent and the catheter tip follow from them in closed form (the arc).
 When it is built it measures its own largest tip error against the direct
 solve at points between the grid nodes (:attr:`RodTable.max_error_m`), so
 that the accuracy it claims is a measured one.
+
+:func:`rod_table` keeps one table per design and law in memory and on disk
+(:func:`softcath.fileio.cache_dir`): the file is named by a hash of the design,
+the law, the grid, the table layout and the source of the code that computes
+it, and written to a temporary file then renamed, so a changed design or model
+never reads a stale table and a build cut short leaves nothing behind. A build
+reports its progress to ``progress`` (or :data:`build_progress`).
 """
 
 from __future__ import annotations
 
 import math
+import time
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
@@ -25,13 +34,19 @@ from .inputs import check_pressures
 from .result import PoseResult
 from .rod import RodState, arc_pose, solve_uniform, uniform_result
 
-__all__ = ["RodTable", "rod_table", "FAST_GRID_POINTS"]
+__all__ = ["RodTable", "rod_table", "FAST_GRID_POINTS", "build_progress"]
 
 #: Grid points per pressure axis (17^3 = 4,913 uniform solves when built).
 FAST_GRID_POINTS = 17
 #: A table whose measured tip error exceeds this is rebuilt on a twice finer grid
 #: (up to 33 points an axis): the fast path's accuracy target (m).
 FAST_TARGET_ERROR_M = 0.025e-3
+#: Layout of the arrays a table is stored as (part of the disk cache's key).
+TABLE_LAYOUT = 1
+
+#: Where table builds report progress when the caller names nowhere: a callable
+#: taking one line of text, or None (silent). The command line sets it to stderr.
+build_progress: Callable[[str], None] | None = None
 
 
 class RodTable:
@@ -39,7 +54,9 @@ class RodTable:
 
     def __init__(self, design: EndEffectorDesign, mpam_model: str | None = None,
                  points: int = FAST_GRID_POINTS, check_points: int = 400,
-                 seed: int = 0, target_error_m: float | None = FAST_TARGET_ERROR_M) -> None:
+                 seed: int = 0, target_error_m: float | None = FAST_TARGET_ERROR_M,
+                 progress: Callable[[str], None] | None = None) -> None:
+        self._progress = progress
         for _ in range(3):
             self._build(design, mpam_model, points, check_points, seed)
             if target_error_m is None or not self.max_error_m > target_error_m \
@@ -57,7 +74,7 @@ class RodTable:
                     mpam_model: str | None = None) -> RodTable:
         """A table from :meth:`arrays` of the same design and law (the caller checks that)."""
         self = cls.__new__(cls)
-        self.design, self.mpam_model = design, mpam_model
+        self.design, self.mpam_model, self._progress = design, mpam_model, None
         self._set_values(design, np.asarray(arrays["values"], dtype=float))
         self.max_error_m = float(arrays["max_error_m"])
         self.converged = bool(arrays["converged"])
@@ -82,7 +99,9 @@ class RodTable:
         self.pmax = design.max_pressure
         grid = np.linspace(0.0, self.pmax, self.points)
         pr = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)
-        st = solve_uniform(design, pr, mpam_model=mpam_model)
+        st = _solve_rows(design, mpam_model, pr, self._progress,
+                         f"rod table ({design.muscle.law if mpam_model is None else mpam_model}"
+                         f" law, {self.points}^3 grid)")
         self.converged = bool(np.all(st.converged))
         self.max_twist = float(np.max(np.abs(st.curvature[:, 2])))
         g = self.points
@@ -216,8 +235,82 @@ def _arc_tip_scalar(u1: float, u2: float, eps: float, l0: float):
     return (lat * u2 / k, -lat * u1 / k, s * math.sin(th) / th)
 
 
-@lru_cache(maxsize=8)
+def _solve_rows(design, mpam_model, pressures: np.ndarray, progress, what: str) -> RodState:
+    """:func:`solve_uniform` on many rows in about ten parts, reporting each to ``progress``."""
+    n = pressures.shape[0]
+    if progress is None or n < 2000:
+        return solve_uniform(design, pressures, mpam_model=mpam_model)
+    t0 = time.perf_counter()
+    step = -(-n // 10)
+    parts = []
+    for a in range(0, n, step):
+        parts.append(solve_uniform(design, pressures[a:a + step], mpam_model=mpam_model))
+        progress(f"{what}: {min(n, a + step)}/{n} points, {time.perf_counter() - t0:.1f} s")
+    return RodState(**{k: np.concatenate([getattr(q, k) for q in parts])
+                       for k in ("pressures", "curvature", "strain", "tensions", "fibre_lengths",
+                                 "converged", "residual")},
+                    iterations=max(q.iterations for q in parts))
+
+
+@lru_cache(maxsize=1)
+def _code_fingerprint() -> str:
+    """The source of what a table's numbers come from (the rod, its laws, this module)."""
+    from ..fileio import source_fingerprint
+
+    return source_fingerprint("softcath.kinematics.rod", "softcath.kinematics.rod_fast",
+                              "softcath.kinematics.tendons", "softcath.kinematics.inputs",
+                              "softcath.mpam")
+
+
+def cache_name(design: EndEffectorDesign, mpam_model: str | None = None,
+               points: int = FAST_GRID_POINTS) -> str:
+    """The disk cache's name of the table of a design, law and grid (a hash; see module doc)."""
+    from .. import __version__
+    from ..design import design_key
+
+    law = design.muscle.law if mpam_model is None else mpam_model
+    return "rodtable-" + design_key(design, law=law, points=int(points), layout=TABLE_LAYOUT,
+                                    code=_code_fingerprint(), version=__version__)
+
+
+def _valid(arrays: dict | None) -> bool:
+    if arrays is None or not {"values", "max_error_m", "converged", "max_twist"} <= set(arrays):
+        return False
+    v = arrays["values"]
+    return (v.ndim == 4 and v.shape[0] >= 2 and v.shape[:3] == (v.shape[0],) * 3
+            and v.shape[3] == 6 and bool(np.all(np.isfinite(v))))
+
+
+_TABLES: dict[tuple, RodTable] = {}
+
+
 def rod_table(design: EndEffectorDesign, mpam_model: str | None = None,
-              points: int = FAST_GRID_POINTS) -> RodTable:
-    """The (cached) :class:`RodTable` of a design and law, built on first use."""
-    return RodTable(design, mpam_model, points)
+              points: int = FAST_GRID_POINTS, *, progress: Callable[[str], None] | None = None,
+              disk: bool = True) -> RodTable:
+    """The :class:`RodTable` of a design and law: from memory, else the disk cache, else built.
+
+    A build (seconds to minutes, by the law) reports to ``progress``, else to
+    :data:`build_progress`, and is stored on disk unless ``disk`` is False.
+    """
+    key = (design, mpam_model, int(points))
+    table = _TABLES.get(key)
+    if table is not None:
+        return table
+    from ..fileio import load_arrays, save_arrays
+
+    name = cache_name(design, mpam_model, points) if disk else None
+    arrays = load_arrays(name) if disk else None
+    if _valid(arrays):
+        table = RodTable.from_arrays(design, arrays, mpam_model)
+    else:
+        say = progress if progress is not None else build_progress
+        if say is not None:
+            say("building the rod model's fast table for this design (once; it is kept "
+                "on disk)")
+        table = RodTable(design, mpam_model, points, progress=say)
+        if disk:
+            save_arrays(name, table.arrays())
+    if len(_TABLES) >= 8:
+        _TABLES.pop(next(iter(_TABLES)))
+    _TABLES[key] = table
+    return table
