@@ -262,7 +262,7 @@ def test_bad_outputs_and_pressures(tmp_path):
 def test_command_json_and_file(tmp_path, capsys):
     out = tmp_path / "s.sqlite"
     code = main(["sweep", "--grid", "muscle_offset_mm=4:5:2", "--random",
-                 "braid_angle_deg=30:40", "--samples", "2", "--pressures", "12", "--model",
+                 "braid_angle_deg=30:40", "--samples", "2", "--pressures", "12", "--mpam-model",
                  MODEL, "--workers", "1", "--out", str(out), "--json"])
     captured = capsys.readouterr()
     assert code == 0
@@ -276,7 +276,7 @@ def test_command_json_and_file(tmp_path, capsys):
 
 
 def test_command_text_and_parameter_list(capsys):
-    assert main(["sweep", "--grid", "segments=10,20", "--pressures", "8", "--model", MODEL,
+    assert main(["sweep", "--grid", "segments=10,20", "--pressures", "8", "--mpam-model", MODEL,
                  "--workers", "1", "--no-progress"]) == 0
     captured = capsys.readouterr()
     assert "largest workspace_area_mm2" in captured.out and captured.err == ""
@@ -290,7 +290,7 @@ def test_command_text_and_parameter_list(capsys):
     (["--samples", "3"], "--samples goes with --random"),
     (["--grid", "nope=1:2:2"], "unknown parameter 'nope'"),
     (["--out", "/nonexistent-dir/x.parquet"], "does not exist"),
-    (["--model", "nope"], "unknown MPAM model 'nope'"),
+    (["--mpam-model", "nope"], "unknown MPAM model 'nope'"),
 ])
 def test_command_bad_input(capsys, args, message):
     code = main(["sweep", "--pressures", "5", "--workers", "1", *args])
@@ -320,3 +320,54 @@ def test_parameters_read_back_what_was_set(name, frac):
     for other in ("segments", "max_pressure_kpa", "poisson_ratio"):
         assert PARAMETERS[other].get_display(d) == PARAMETERS[other].get_display(
             PAPER_PROTOTYPE)
+
+
+# --------------------------------------------------------------------------- the rod
+
+def test_sweep_takes_the_rod_on_a_tiny_grid(tmp_path, capsys):
+    """The rod's figures are its own exact solves: the arc of each muscle alone, and the
+    blocked tip force of section 5.3 (rod solves under a tip force)."""
+    from softcath.design import save_design
+    from softcath.kinematics import blocked_tip_force, solve_uniform
+    from softcath.kinematics.rod import uniform_result
+
+    base = PAPER_PROTOTYPE.replace(muscle_offset=3.2e-3,
+                                   muscle=PAPER_PROTOTYPE.muscle.replace(law="ideal"))
+    space = build_designs(base, [parse_grid("muscle_offset_mm=3.0,3.4")])
+    res = run_sweep(space, pressures=4, workers=1, backbone="rod", curves=True)
+    assert res.backbone == "rod" and res.model == "ideal"
+    assert bool(np.all(res.table["converged"])) and res.table["error"] == ["", ""]
+    pmax = base.max_pressure
+    for i, d in enumerate(space.designs):
+        alone = uniform_result(d, solve_uniform(d, np.diag(np.full(3, pmax))))
+        reach = np.hypot(alone.tip[:, 0], alone.tip[:, 1])
+        assert res.table["max_radial_mm"][i] == pytest.approx(reach[0] * 1e3, rel=1e-12)
+        assert res.table["muscle_force_n"][i] == pytest.approx(alone.forces[0, 0], rel=1e-12)
+        assert res.table["hexagon_radius_mm"][i] >= reach.max() * 1e3 * (1 - 1e-12)
+        tf = blocked_tip_force(d, [pmax, 0.0, 0.0], mpam_model="ideal").blocked_force_n
+        assert res.table["tip_force_n"][i] == pytest.approx(tf, rel=1e-9)
+        # the curve starts straight and ends at the muscle's reach
+        assert res.curves["deflection_mm"][i, 0] == 0.0
+        assert res.curves["radial_mm"][i, -1] == pytest.approx(reach[0] * 1e3, rel=1e-12)
+    # a larger offset: a larger moment for the same muscle, a longer reach
+    assert res.table["max_radial_mm"][1] > res.table["max_radial_mm"][0]
+    # the rod and the paper's scheme are different models of the same design
+    paper = run_sweep(space, pressures=4, workers=1, model="ideal")
+    assert paper.backbone == "paper"
+    assert not np.allclose(paper.table["max_radial_mm"], res.table["max_radial_mm"])
+    # the command: --model rod, --mpam-model for the law
+    path = tmp_path / "d.toml"
+    save_design(base, path)
+    out = tmp_path / "s.sqlite"
+    assert main(["sweep", "--model", "rod", "--design", str(path), "--grid",
+                 "muscle_offset_mm=3.0,3.4", "--pressures", "4", "--workers", "1",
+                 "--no-progress", "--out", str(out), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["model"] == "rod" and d["mpam_model"] == "ideal" and d["not_converged"] == 0
+    table, meta = read_sweep(out)
+    assert meta["backbone"] == "rod"
+    np.testing.assert_allclose(table["tip_force_n"], res.table["tip_force_n"], rtol=1e-12)
+    with pytest.raises(InputError, match="by name"):
+        from softcath.mpam import get_model
+
+        run_sweep(space, pressures=4, workers=1, backbone="rod", model=get_model("ideal"))

@@ -13,6 +13,7 @@ from ..errors import InputError
 from ._common import (
     Output,
     add_command,
+    add_model_arg,
     format_columns,
     format_table,
     load_design_arg,
@@ -68,8 +69,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--pressures", type=int, default=100,
                    help="pressure levels per design, 0 .. max pressure (default 100)")
-    p.add_argument("--model", default=None,
-                   help="MPAM model (default: the paper's improved model)")
+    add_model_arg(p)
+    p.add_argument("--mpam-model", default=None, metavar="NAME",
+                   help="MPAM model (default: the design's law)")
     p.add_argument("--out", metavar="FILE", default=None,
                    help="write the designs and figures: .parquet or .sqlite")
     p.add_argument("--curves", action="store_true",
@@ -252,13 +254,15 @@ def _sweep(args) -> Output:
         require("sweep", "dask", "distributed", what="--scheduler")
     space = build_designs(design, grid, rand, samples=args.samples, seed=args.seed)
     progress = None if args.no_progress else ProgressBar(len(space.designs), sys.stderr)
-    res = run_sweep(space, pressures=args.pressures, model=args.model, workers=args.workers,
-                    scheduler=args.scheduler, progress=progress, curves=args.curves)
+    res = run_sweep(space, pressures=args.pressures, model=args.mpam_model,
+                    workers=args.workers, scheduler=args.scheduler, progress=progress,
+                    curves=args.curves, backbone=args.model)
     data = {
         "designs": len(space.designs),
         "pressures": int(res.pressures_pa.size),
         "parameters": list(space.names),
-        "model": res.model,
+        "model": res.backbone,
+        "mpam_model": res.model,
         "runner": res.runner,
         "workers": res.workers,
         "elapsed_s": res.elapsed_s,
@@ -273,7 +277,7 @@ def _sweep(args) -> Output:
     lines = [format_table([
         ("designs x pressures", f"{len(space.designs)} x {res.pressures_pa.size}"),
         ("varied", ", ".join(space.names) or "(nothing: the base design)"),
-        ("model", res.model),
+        ("model", f"{res.backbone} (MPAM law {res.model})"),
         ("ran", f"{res.runner}, {res.workers} worker(s), {res.elapsed_s:.2f} s"),
         ("not converged", str(data["not_converged"])),
     ]), ""]

@@ -30,6 +30,18 @@ The MPAM model is the model's direct (vectorised) solve, not the bicubic
 table of :func:`softcath.mpam.fast_contraction`: a table takes seconds to
 build per muscle and a sweep changes the muscle with every design.
 
+That is the backbone model ``paper`` (the paper's section 4 scheme). Any other
+backbone model (``backbone="rod"``, :mod:`softcath.kinematics.models`) is
+asked through its interface, exactly (``pose(..., fast=False)``: for the rod
+the uniform arc, no table per design), with the MPAM law given by name
+(``mpam_model`` of the model), and its figures are its own: each muscle alone
+at ``p_max`` gives ``A_i`` and ``e_i`` of the hexagon (a passive muscle the
+bend stretches pulls back, so the three can differ); deflection and radial
+distance are those of the tip of the guided part; ``tip_force_n`` is the
+blocked lateral force on the catheter tip
+(:func:`softcath.kinematics.blocked_tip_force`, rod solves under a tip
+force) for a model that takes a wrench, NaN for one that does not.
+
 :func:`evaluate_design_reference` computes the same figures one pressure at a
 time with the scalar solvers and the hexagon of
 :func:`softcath.kinematics.workspace`; a test holds the two together.
@@ -131,19 +143,74 @@ def _hexagon(design: EndEffectorDesign, reach: float, tip_xy) -> np.ndarray | No
         return None
 
 
+def _evaluate_backbone(design: EndEffectorDesign, p: np.ndarray, law: str, backbone: str,
+                       curves: bool) -> dict:
+    """:func:`evaluate_design` for a backbone model other than the paper's (module doc)."""
+    from ..inverse.hexagon import ProjectedWorkspace
+    from ..kinematics import blocked_tip_force, get_backbone_model
+
+    k = int(np.argmax(p))
+    pmax = float(p[k])
+    try:
+        bm = get_backbone_model(backbone, mpam_model=law)
+        rows = np.zeros((p.size + 3, 3))
+        rows[:p.size, 0] = p
+        rows[p.size:] = np.diag(np.full(3, pmax))
+        pose = bm.pose(design, rows, fast=False, polylines=False)
+        tips = np.asarray(pose.tip, dtype=float)
+        free = float(np.asarray(model_instance(law).contraction(design.muscle, pmax, 0.0)))
+        tip_force = (blocked_tip_force(design, rows[p.size], mpam_model=law).blocked_force_n
+                     if bm.takes_wrench else math.nan)
+    except (SoftcathError, ValueError, ArithmeticError) as exc:
+        return _nan_figures(curves, p.size, f"{type(exc).__name__}: {exc}")
+    top = np.array([0.0, 0.0, design.backbone_length])
+    curve, alone = tips[:p.size], tips[p.size:]
+    deflection = np.linalg.norm(curve - top, axis=-1)
+    radial = np.hypot(curve[:, 0], curve[:, 1])
+    try:
+        hexagon = ProjectedWorkspace(np.hypot(alone[:, 0], alone[:, 1]),
+                                     np.arctan2(alone[:, 1], alone[:, 0])).vertices_m
+    except SoftcathError:
+        hexagon = None
+    force = np.asarray(pose.forces, dtype=float)[:p.size, 0]
+    contraction = design.muscle.length - np.asarray(pose.mpam_lengths, dtype=float)[:p.size, 0]
+    out = {
+        "workspace_area_mm2": math.nan if hexagon is None else polygon_area(hexagon) * 1e6,
+        "hexagon_radius_mm": math.nan if hexagon is None else
+        float(np.max(np.linalg.norm(hexagon, axis=1))) * 1e3,
+        "max_deflection_mm": float(np.max(deflection)) * 1e3,
+        "max_radial_mm": float(np.max(radial)) * 1e3,
+        "tip_force_n": tip_force,
+        "muscle_force_n": float(force[k]),
+        "contraction_mm": float(contraction[k]) * 1e3,
+        "free_contraction_mm": free * 1e3,
+        "converged": bool(np.all(pose.converged)),
+        "error": "",
+    }
+    if curves:
+        out["curve"] = {"pressure_kpa": p / 1e3, "deflection_mm": deflection * 1e3,
+                        "radial_mm": radial * 1e3, "force_n": force.copy(),
+                        "contraction_mm": contraction * 1e3}
+    return out
+
+
 def evaluate_design(design: EndEffectorDesign, pressures_pa, model, *,
-                    curves: bool = False) -> dict:
+                    curves: bool = False, backbone: str = "paper") -> dict:
     """The figures of :data:`FIGURES` for one design (a dict of floats, ``converged``, ``error``).
 
     ``pressures_pa``: the grid (N,) in [0, design.max_pressure]; its largest
     value is "p_max" of the figures. A design the model cannot solve (a
     contraction that leaves no muscle) gets NaN figures and the reason in
     ``error``; a design without a hexagon (no deflection at p_max, or muscles
-    that do not surround the axis) NaN workspace figures.
+    that do not surround the axis) NaN workspace figures. ``backbone``: the
+    backbone model (``"paper"``, ``"rod"``, ...; module doc); with one other
+    than the paper's, ``model`` is the name of the MPAM law.
     """
     from ..kinematics import single_muscle_curve
 
     p = np.asarray(pressures_pa, dtype=float)
+    if backbone != "paper":
+        return _evaluate_backbone(design, p, model, backbone, curves)
     k = int(np.argmax(p))
     pmax = float(p[k])
     contraction = _contraction_fn(design.muscle, model)
@@ -211,12 +278,14 @@ def evaluate_design_reference(design: EndEffectorDesign, pressures_pa, model) ->
     }
 
 
-def evaluate_chunk(designs, pressures_pa, model, curves: bool = False) -> dict:
+def evaluate_chunk(designs, pressures_pa, model, curves: bool = False,
+                   backbone: str = "paper") -> dict:
     """:func:`evaluate_design` for a list of designs; arrays in the order given.
 
     This is the unit of work of a sweep, locally and on a Dask cluster alike.
     """
-    rows = [evaluate_design(d, pressures_pa, model, curves=curves) for d in designs]
+    rows = [evaluate_design(d, pressures_pa, model, curves=curves, backbone=backbone)
+            for d in designs]
     out: dict = {k: np.array([r[k] for r in rows], dtype=float) for k in FIGURES}
     out["converged"] = np.array([r["converged"] for r in rows], dtype=bool)
     out["error"] = [r["error"] for r in rows]

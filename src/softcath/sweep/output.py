@@ -60,6 +60,7 @@ def _meta(res: SweepResult) -> dict[str, str]:
         "softcath_version": __version__,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "model": res.model,
+        "backbone": res.backbone,
         "runner": res.runner,
         "workers": str(res.workers),
         "elapsed_s": f"{res.elapsed_s:.6g}",

@@ -22,7 +22,7 @@ from typing import TextIO
 
 import numpy as np
 
-from ..errors import BackendError, InputError
+from ..errors import BackendError, InputError, check_choice
 from .evaluate import CURVE_COLUMNS, FIGURES, evaluate_chunk
 from .space import DesignSpace
 
@@ -81,6 +81,7 @@ class SweepResult:
         curves: with ``curves=True``, column -> (n_designs, N) arrays
             (:data:`~softcath.sweep.evaluate.CURVE_COLUMNS`), else None.
         model: the MPAM model's name.
+        backbone: the backbone model's name (``"paper"``, ``"rod"``).
         runner: ``"local"`` or ``"dask <address>"``.
         workers: processes (local) or Dask workers used.
         elapsed_s: wall time of the evaluation.
@@ -96,6 +97,7 @@ class SweepResult:
     elapsed_s: float
     chunks: int = 0
     meta: dict = field(default_factory=dict)
+    backbone: str = "paper"
 
     def __len__(self) -> int:
         return len(self.space.designs)
@@ -162,13 +164,22 @@ def _common_pressures(space: DesignSpace, pressures: int | np.ndarray) -> np.nda
     return grid
 
 
+def _backbone_name(backbone: str, model) -> str:
+    from ..kinematics.models import backbone_model_names
+
+    check_choice("model", backbone, backbone_model_names())
+    if backbone != "paper" and not isinstance(model, str):
+        raise InputError(f"the {backbone} model takes its MPAM law by name (--mpam-model), "
+                         f"not an object ({type(model).__name__})")
+    return backbone
+
+
 def _model_name(model, design=None) -> tuple[object, str]:
     from ..kinematics.equilibrium import default_model_name
 
     if model is None:
         model = default_model_name(design)
     if isinstance(model, str):
-        from ..errors import check_choice
         from ..mpam import MODELS
 
         check_choice("MPAM model", model, MODELS)
@@ -179,8 +190,14 @@ def _model_name(model, design=None) -> tuple[object, str]:
 def run_sweep(space: DesignSpace, *, pressures: int | np.ndarray = 100, model=None,
               workers: int | None = None, scheduler: str | None = None,
               progress: ProgressBar | None = None, curves: bool = False,
-              chunk_size: int | None = None, connect_timeout_s: float = 10.0) -> SweepResult:
+              chunk_size: int | None = None, connect_timeout_s: float = 10.0,
+              backbone: str = "paper") -> SweepResult:
     """Evaluate every design of ``space`` at ``pressures`` (a count from 0 to max, or Pa).
+
+    ``model``: the MPAM model (a name, or for the paper's scheme a model
+    object; default the design's law). ``backbone``: the backbone model
+    (``"paper"``: the section 4 scheme; ``"rod"``: the Cosserat rod;
+    :mod:`softcath.sweep.evaluate` says what each computes).
 
     ``workers``: local processes (default: the machine's cores; 1 runs in this
     process). ``scheduler``: a Dask scheduler address (``tcp://host:port``) or
@@ -190,19 +207,20 @@ def run_sweep(space: DesignSpace, *, pressures: int | np.ndarray = 100, model=No
     """
     grid = _common_pressures(space, pressures)
     model, name = _model_name(model, space.designs[0] if len(space.designs) else None)
+    backbone = _backbone_name(backbone, model)
     n = len(space.designs)
     t0 = time.perf_counter()
     if scheduler is not None:
-        parts, nworkers, runner = _run_dask(space, grid, model, curves, scheduler, progress,
-                                            chunk_size, connect_timeout_s)
+        parts, nworkers, runner = _run_dask(space, grid, (model, backbone), curves, scheduler,
+                                            progress, chunk_size, connect_timeout_s)
     else:
         if workers is None:
             workers = os.cpu_count() or 1
         if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or \
                 workers < 1:
             raise InputError(f"workers = {workers!r} must be a whole number >= 1")
-        parts, nworkers = _run_local(space, grid, model, curves, int(workers), progress,
-                                     chunk_size)
+        parts, nworkers = _run_local(space, grid, (model, backbone), curves, int(workers),
+                                     progress, chunk_size)
         runner = "local"
     elapsed = time.perf_counter() - t0
     table: dict = {"design_id": np.arange(n)}
@@ -217,15 +235,16 @@ def run_sweep(space: DesignSpace, *, pressures: int | np.ndarray = 100, model=No
     if curves:
         curve_table = {c: np.concatenate([p["curve"][c] for p in parts]) for c in CURVE_COLUMNS}
     return SweepResult(space, grid, table, curve_table, name, runner, nworkers, elapsed,
-                       chunks=len(parts))
+                       chunks=len(parts), backbone=backbone)
 
 
-def _run_local(space, grid, model, curves, workers, progress, chunk_size):
+def _run_local(space, grid, models, curves, workers, progress, chunk_size):
+    model, backbone = models
     bounds = _chunks(len(space.designs), workers, chunk_size)
     if workers == 1 or len(bounds) <= 1:
         parts = []
         for a, b in bounds:
-            parts.append(evaluate_chunk(space.designs[a:b], grid, model, curves))
+            parts.append(evaluate_chunk(space.designs[a:b], grid, model, curves, backbone))
             if progress:
                 progress.update(b - a)
         return parts, 1
@@ -235,7 +254,8 @@ def _run_local(space, grid, model, curves, workers, progress, chunk_size):
     ctx = multiprocessing.get_context("spawn")
     parts: list = [None] * len(bounds)
     with ProcessPoolExecutor(max_workers=min(workers, len(bounds)), mp_context=ctx) as pool:
-        futures = {pool.submit(evaluate_chunk, space.designs[a:b], grid, model, curves): i
+        futures = {pool.submit(evaluate_chunk, space.designs[a:b], grid, model, curves,
+                               backbone): i
                    for i, (a, b) in enumerate(bounds)}
         for fut in as_completed(futures):
             i = futures[fut]
@@ -246,7 +266,8 @@ def _run_local(space, grid, model, curves, workers, progress, chunk_size):
     return parts, min(workers, len(bounds))
 
 
-def _run_dask(space, grid, model, curves, scheduler, progress, chunk_size, timeout_s):
+def _run_dask(space, grid, models, curves, scheduler, progress, chunk_size, timeout_s):
+    model, backbone = models
     try:
         from dask.distributed import Client, as_completed
     except ImportError as exc:  # the extra is missing
@@ -269,7 +290,7 @@ def _run_dask(space, grid, model, curves, scheduler, progress, chunk_size, timeo
         bounds = _chunks(len(space.designs), nworkers, chunk_size)
         grid_f = client.scatter(grid, broadcast=True)
         futures = [client.submit(evaluate_chunk, list(space.designs[a:b]), grid_f, model, curves,
-                                 pure=False) for a, b in bounds]
+                                 backbone, pure=False) for a, b in bounds]
         index = {f.key: i for i, f in enumerate(futures)}
         parts: list = [None] * len(bounds)
         for fut in as_completed(futures):
