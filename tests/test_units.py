@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from softcath import PAPER_PROTOTYPE
-from softcath.units import DEG, KPA, MM, MPA, MS, PSI, UM, US
+from softcath.units import DEG, KPA, MM, MPA, MS, NS, PSI, UM, US
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -29,6 +29,12 @@ EDGES = [
     ROOT / "src/softcath/design.py",
     *(f for package in ("cli", "app", "store", "report")
       for f in sorted((ROOT / "src/softcath" / package).glob("*.py"))),
+    # Library modules that read people's files or write their figures and messages.
+    *(ROOT / "src/softcath" / name for name in (
+        "errors.py", "bench.py", "calibrate/data.py", "calibrate/figures.py",
+        "hardware/hil.py", "hardware/doctor.py", "hardware/flash.py", "hardware/bench.py",
+        "inverse/accuracy.py", "mpam/bench.py", "sweep/bench.py", "sweep/output.py",
+        "vision/camera.py")),
 ]
 
 #: A power of ten that converts: a bare ``1e3`` / ``1e-6`` / ``1000`` next to a
@@ -39,14 +45,14 @@ _FACTOR = r"(?:1e[-+]?0*[36]|1000(?:\.0*)?)(?![\w.])"
 _BARE = re.compile(rf"[*/]\s*{_FACTOR}|(?<![\w.]){_FACTOR}\s*[*/]"
                    r"|(?<![\w.])(?!1e)\d*\.?\d+e[-+]?0*[36]\b"
                    r"|math\.pi\s*/\s*180|180(?:\.0*)?\s*/\s*math\.pi")
-_DEFINES = re.compile(r"^\s*_*(MM|UM|MS|US|KPA|MPA|PSI|DEG)(\s*,\s*\w+)*\s*=", re.M)
+_DEFINES = re.compile(r"^\s*_*(MM|UM|MS|US|NS|KPA|MPA|PSI|DEG)(\s*,\s*\w+)*\s*=", re.M)
 
 
 def test_each_constant_is_one_unit_in_si():
-    # Definitions (SI): 1 mm = 1e-3 m, 1 um = 1e-6 m, 1 ms = 1e-3 s, 1 us = 1e-6 s,
+    # Definitions (SI): 1 mm = 1e-3 m, 1 um = 1e-6 m, 1 ms = 1e-3 s, 1 us = 1e-6 s, 1 ns = 1e-9 s,
     # 1 kPa = 1e3 Pa, 1 MPa = 1e6 Pa, 1 psi = 6894.757 Pa (the paper's 100 psi = 689.4 kPa),
     # 1 deg = pi/180.
-    assert (MM, UM, MS, US, KPA, MPA) == (1e-3, 1e-6, 1e-3, 1e-6, 1e3, 1e6)
+    assert (MM, UM, MS, US, NS, KPA, MPA) == (1e-3, 1e-6, 1e-3, 1e-6, 1e-9, 1e3, 1e6)
     assert 100 * PSI / KPA == pytest.approx(689.4757, abs=1e-4)
     assert 180 * DEG == pytest.approx(math.pi, rel=1e-15)
 

@@ -15,6 +15,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from .units import US
+
 __all__ = ["BENCHMARKS", "run_benchmarks", "timeit_us", "machine_info"]
 
 #: "group": "module:function" returning a dict of measured figures.
@@ -51,7 +53,7 @@ def timeit_us(fn: Callable[[], Any], *, min_time: float = 0.2, repeat: int = 5) 
             fn()
         samples.append((time.perf_counter() - t0) / n)
     samples.sort()
-    return samples[len(samples) // 2] * 1e6
+    return samples[len(samples) // 2] / US
 
 
 def machine_info() -> dict[str, Any]:

@@ -12,6 +12,8 @@ from collections.abc import Iterable
 
 import numpy as np
 
+from .units import KPA, MM, UM
+
 __all__ = [
     "SoftcathError",
     "InputError",
@@ -92,7 +94,7 @@ def check_range(
     """Check that every element of ``value`` lies in [low, high] (or the open ends asked).
 
     ``scale`` converts the SI value to the unit named in the message (for
-    example ``1e3`` to report metres as millimetres), so that a user who typed
+    example ``1 / MM`` to report metres as millimetres), so that a user who typed
     millimetres reads millimetres.
     """
     arr = check_finite(name, np.asarray(value, dtype=float) * scale, unit) / scale
@@ -115,7 +117,7 @@ def check_range(
 
 
 #: unit a value is asked in -> (a unit people often type instead, its size in the asked unit)
-_UNIT_SLIPS = {"kPa": ("Pa", 1e-3), "mm": ("um", 1e-3)}
+_UNIT_SLIPS = {"kPa": ("Pa", 1 / KPA), "mm": ("um", UM / MM)}
 
 
 def _unit_slip(value: float, unit: str, low: float | None, high: float | None) -> str:

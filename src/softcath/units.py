@@ -19,12 +19,13 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["MM", "UM", "MS", "US", "KPA", "MPA", "PSI", "DEG"]
+__all__ = ["MM", "UM", "MS", "US", "NS", "KPA", "MPA", "PSI", "DEG"]
 
 MM = 1e-3  #: one millimetre in metres
 UM = 1e-6  #: one micrometre in metres
 MS = 1e-3  #: one millisecond in seconds
 US = 1e-6  #: one microsecond in seconds
+NS = 1e-9  #: one nanosecond in seconds
 KPA = 1e3  #: one kilopascal in pascals
 MPA = 1e6  #: one megapascal in pascals
 PSI = 6894.757293168  #: one psi in pascals (the paper's 100 psi = 689.4 kPa)

@@ -45,6 +45,7 @@ import numpy as np
 from ..design import MUSCLE_NAMES, EndEffectorDesign
 from ..errors import InputError
 from ..fileio import read_text
+from ..units import KPA, MM
 
 __all__ = [
     "MuscleTable",
@@ -63,21 +64,21 @@ __all__ = [
 
 #: Muscle table columns: name -> (required, SI factor, what).
 MUSCLE_COLUMNS: dict[str, tuple[bool, float, str]] = {
-    "pressure_kpa": (True, 1e3, "gauge pressure in the muscle"),
-    "contraction_mm": (True, 1e-3, "measured contraction l_0 - l, positive = shorter"),
+    "pressure_kpa": (True, KPA, "gauge pressure in the muscle"),
+    "contraction_mm": (True, MM, "measured contraction l_0 - l, positive = shorter"),
     "force_n": (False, 1.0, "axial load on the muscle (default 0: free contraction)"),
-    "length_mm": (False, 1e-3, "rest length l_0 of the measured muscle (default: the "
+    "length_mm": (False, MM, "rest length l_0 of the measured muscle (default: the "
                                "design's)"),
 }
 
 #: Tip table columns: name -> (required, SI factor, what).
 TIP_COLUMNS: dict[str, tuple[bool, float, str]] = {
-    "pressure_r_kpa": (True, 1e3, "pressure in muscle R"),
-    "pressure_g_kpa": (True, 1e3, "pressure in muscle G"),
-    "pressure_b_kpa": (True, 1e3, "pressure in muscle B"),
-    "tip_x_mm": (True, 1e-3, "measured tip, x (base frame)"),
-    "tip_y_mm": (True, 1e-3, "measured tip, y"),
-    "tip_z_mm": (False, 1e-3, "measured tip, z (along the un-actuated axis); "
+    "pressure_r_kpa": (True, KPA, "pressure in muscle R"),
+    "pressure_g_kpa": (True, KPA, "pressure in muscle G"),
+    "pressure_b_kpa": (True, KPA, "pressure in muscle B"),
+    "tip_x_mm": (True, MM, "measured tip, x (base frame)"),
+    "tip_y_mm": (True, MM, "measured tip, y"),
+    "tip_z_mm": (False, MM, "measured tip, z (along the un-actuated axis); "
                               "leave it out for front-view data"),
 }
 
@@ -243,7 +244,7 @@ def load_csv(path: str | Path) -> Dataset:
 def _check_signs(table: Dataset) -> None:
     where = table.source
     if isinstance(table, MuscleTable):
-        checks = (("pressure_kpa", table.pressure / 1e3, "a gauge pressure cannot be negative"),
+        checks = (("pressure_kpa", table.pressure / KPA, "a gauge pressure cannot be negative"),
                   ("force_n", table.force, "a muscle only takes tension (force >= 0 N)"))
         for name, v, why in checks:
             bad = np.flatnonzero(v < 0)
@@ -253,13 +254,13 @@ def _check_signs(table: Dataset) -> None:
         bad = np.flatnonzero(~(np.isnan(table.length) | (table.length > 0)))
         if bad.size:
             raise InputError(f"{where}: data row {bad[0] + 1}, length_mm = "
-                             f"{table.length[bad[0]] * 1e3:.6g} must be > 0 mm")
+                             f"{table.length[bad[0]] / MM:.6g} must be > 0 mm")
     else:
         bad = np.argwhere(table.pressures < 0)
         if bad.size:
             r, c = bad[0]
             raise InputError(f"{where}: data row {r + 1}, pressure_{'rgb'[c]}_kpa = "
-                             f"{table.pressures[r, c] / 1e3:.6g}: a gauge pressure cannot "
+                             f"{table.pressures[r, c] / KPA:.6g}: a gauge pressure cannot "
                              "be negative")
 
 
@@ -336,13 +337,13 @@ def load_tips_json(path: str | Path) -> tuple[TipTable | None, np.ndarray, np.nd
             raise InputError(f"{where}: entry {k} has {other!r}; give the pressures as "
                              "'pressures_kpa' in kPa")
         pressures.append(None if pk is None else _triple(pk, "pressures_kpa", where, k))
-    tip_m = np.asarray(tips, dtype=float) * 1e-3
+    tip_m = np.asarray(tips, dtype=float) * MM
     times_s = np.asarray(times, dtype=float)
     table = None
     if all(pv is not None for pv in pressures):
         if any(len(pv) != 3 for pv in pressures):
             raise InputError(f"{where}: pressures_kpa needs the three pressures R, G, B")
-        table = TipTable(where, np.asarray(pressures, dtype=float) * 1e3, tip_m)
+        table = TipTable(where, np.asarray(pressures, dtype=float) * KPA, tip_m)
         _check_signs(table)
     return table, times_s, tip_m
 
@@ -379,7 +380,7 @@ def _load_tip_times(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         a = np.asarray(vals, dtype=float)
         times = a[:, 0]
         tips = np.full((len(a), 3), np.nan)
-        tips[:, :a.shape[1] - 1] = a[:, 1:] * 1e-3
+        tips[:, :a.shape[1] - 1] = a[:, 1:] * MM
     if np.any(np.isnan(times)):
         raise InputError(f"{p}: every measured tip needs a time_s to be joined with the "
                          "recording")
@@ -496,47 +497,47 @@ def check_against_design(table: Dataset, design: EndEffectorDesign) -> None:
         hi = design.transducer_range
         bad = np.flatnonzero(table.pressure > hi)
         if bad.size:
-            v = table.pressure[bad[0]] / 1e3
+            v = table.pressure[bad[0]] / KPA
             raise InputError(f"{where}: data row {bad[0] + 1}, pressure_kpa = {v:.6g} is above "
-                             f"the transducer range {hi / 1e3:.6g} kPa; were the pressures "
+                             f"the transducer range {hi / KPA:.6g} kPa; were the pressures "
                              "given in Pa or psi?")
         length = np.where(np.isnan(table.length), design.muscle.length, table.length)
         bad = np.flatnonzero(np.abs(table.contraction) >= length)
         if bad.size:
             j = bad[0]
             raise InputError(f"{where}: data row {j + 1}, contraction_mm = "
-                             f"{table.contraction[j] * 1e3:.6g} is not smaller than the "
-                             f"muscle's length {length[j] * 1e3:.6g} mm; were the values in "
+                             f"{table.contraction[j] / MM:.6g} is not smaller than the "
+                             f"muscle's length {length[j] / MM:.6g} mm; were the values in "
                              "another unit?")
-        if np.max(table.pressure) > 200e3 and np.max(np.abs(table.contraction)) < 0.05e-3:
+        if np.max(table.pressure) > 200 * KPA and np.max(np.abs(table.contraction)) < 0.05 * MM:
             raise InputError(f"{where}: every contraction is below 0.05 mm although the "
-                             f"pressure reaches {np.max(table.pressure) / 1e3:.6g} kPa; were "
+                             f"pressure reaches {np.max(table.pressure) / KPA:.6g} kPa; were "
                              "the contractions given in metres?")
         bad = np.flatnonzero(length <= 2 * design.muscle.frustum_length)
         if bad.size:
             raise InputError(f"{where}: data row {bad[0] + 1}, length_mm = "
-                             f"{length[bad[0]] * 1e3:.6g} must exceed twice the frustum length "
-                             f"({2 * design.muscle.frustum_length * 1e3:.6g} mm)")
+                             f"{length[bad[0]] / MM:.6g} must exceed twice the frustum length "
+                             f"({2 * design.muscle.frustum_length / MM:.6g} mm)")
     else:
         hi = design.max_pressure
         bad = np.argwhere(table.pressures > hi)
         if bad.size:
             r, c = bad[0]
-            v = table.pressures[r, c] / 1e3
+            v = table.pressures[r, c] / KPA
             hint = "; were the pressures given in Pa or psi?" if v > design.transducer_range \
-                / 1e3 else ""
+                / KPA else ""
             raise InputError(f"{where}: data row {r + 1}, pressure_{'rgb'[c]}_kpa = {v:.6g} is "
-                             f"above the design's max_pressure {hi / 1e3:.6g} kPa{hint}")
+                             f"above the design's max_pressure {hi / KPA:.6g} kPa{hint}")
         base_to_tip = np.linalg.norm(np.nan_to_num(table.tip), axis=1)
         reach = design.beam_length + design.backbone_length
         bad = np.flatnonzero(base_to_tip > reach)
         if bad.size:
             j = bad[0]
-            raise InputError(f"{where}: data row {j + 1}: the tip is {base_to_tip[j] * 1e3:.6g} "
+            raise InputError(f"{where}: data row {j + 1}: the tip is {base_to_tip[j] / MM:.6g} "
                              f"mm from the base, farther than the end-effector can reach "
-                             f"({reach * 1e3:.6g} mm); were the tips in another unit?")
+                             f"({reach / MM:.6g} mm); were the tips in another unit?")
         if table.has_z and np.max(base_to_tip) < 0.1 * design.backbone_length:
             raise InputError(f"{where}: every tip lies within "
-                             f"{0.1 * design.backbone_length * 1e3:.3g} mm of the base, which "
-                             f"a {design.backbone_length * 1e3:.3g} mm backbone cannot do; "
+                             f"{0.1 * design.backbone_length / MM:.3g} mm of the base, which "
+                             f"a {design.backbone_length / MM:.3g} mm backbone cannot do; "
                              "were the tips given in metres?")

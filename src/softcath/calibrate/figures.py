@@ -45,17 +45,18 @@ import numpy as np
 from ..design import EndEffectorDesign
 from ..errors import InputError
 from ..fileio import read_text
+from ..units import KPA, MM
 
 __all__ = ["FIGURE_KINDS", "Figure", "FigureTable", "load_figures", "predict_figure",
            "KINEMATIC_KINDS"]
 
 #: kind -> (unit, SI factor of the unit, condition key, what).
 FIGURE_KINDS: dict[str, tuple[str, float, str, str]] = {
-    "free_contraction": ("mm", 1e-3, "pressure_kpa", "MPAM free contraction"),
-    "stiffness": ("N/mm", 1e3, "pressure_kpa", "MPAM stiffness at its free length"),
-    "bending_deflection": ("mm", 1e-3, "force_n", "tip deflection under a tip load"),
-    "tip_deflection": ("mm", 1e-3, "pressures_kpa", "tip displacement from the un-actuated tip"),
-    "tip_lateral": ("mm", 1e-3, "pressures_kpa", "tip distance from the un-actuated axis"),
+    "free_contraction": ("mm", MM, "pressure_kpa", "MPAM free contraction"),
+    "stiffness": ("N/mm", 1 / MM, "pressure_kpa", "MPAM stiffness at its free length"),
+    "bending_deflection": ("mm", MM, "force_n", "tip deflection under a tip load"),
+    "tip_deflection": ("mm", MM, "pressures_kpa", "tip displacement from the un-actuated tip"),
+    "tip_lateral": ("mm", MM, "pressures_kpa", "tip distance from the un-actuated axis"),
     "blocked_tip_force": ("N", 1.0, "pressure_kpa", "lateral tip force, tip held on the axis"),
 }
 
@@ -200,18 +201,18 @@ def predict_figure(design: EndEffectorDesign, figure: Figure, law=None) -> float
     muscle = design.muscle
     scale = FIGURE_KINDS[figure.kind][1]
     if figure.kind == "free_contraction":
-        si = float(law.contraction(muscle, figure.pressure_kpa * 1e3, 0.0))
+        si = float(law.contraction(muscle, figure.pressure_kpa * KPA, 0.0))
     elif figure.kind == "stiffness":
-        si = _free_stiffness(law, muscle, figure.pressure_kpa * 1e3)
+        si = _free_stiffness(law, muscle, figure.pressure_kpa * KPA)
     elif figure.kind == "bending_deflection":
         si = figure.force_n * design.beam_length ** 3 / (3.0 * design.flexural_rigidity)
     elif figure.kind in ("tip_deflection", "tip_lateral"):
-        pose = rod_pose(design, [v * 1e3 for v in figure.pressures_kpa], name)
+        pose = rod_pose(design, [v * KPA for v in figure.pressures_kpa], name)
         si = float(pose.deflection) if figure.kind == "tip_deflection" else \
             float(np.hypot(*np.asarray(pose.tip)[:2]))
     else:
         from ..kinematics.contact import blocked_tip_force
 
-        si = blocked_tip_force(design, [figure.pressure_kpa * 1e3, 0.0, 0.0],
+        si = blocked_tip_force(design, [figure.pressure_kpa * KPA, 0.0, 0.0],
                                mpam_model=name).blocked_force_n
     return si / scale

@@ -18,9 +18,6 @@ from ._common import Output, add_command, format_table, load_design_arg, plot_fi
 
 __all__ = ["register"]
 
-#: The set-points ``hil load`` regulates while it counts cycles (paper, Figs. 15-18).
-_LOAD_KPA = (689.4, 413.0, 551.6)
-
 
 def register(sub) -> None:
     group = sub.add_parser(
@@ -220,14 +217,14 @@ def _fault(args) -> Output:
 
 def _load(args) -> Output:
     from ..errors import InputError
-    from ..hardware.hil import _is_lockstep
+    from ..hardware.hil import REGULATING_KPA, _is_lockstep
 
     check_range("--duration-ms", args.duration_ms, "ms", 10.0, 60000.0)
     backend = _open(args)
     try:
         if not _is_lockstep(backend):
             raise InputError("hil load counts simulated cycles: it needs --backend simavr")
-        backend.set_pressures([p * KPA for p in _LOAD_KPA])
+        backend.set_pressures([p * KPA for p in REGULATING_KPA])
         backend.advance(0.3)
         backend.reset_load()
         backend.advance(args.duration_ms * MS)
@@ -236,12 +233,12 @@ def _load(args) -> Output:
                 "cpu_load_pct": backend.cpu_load * 100.0,
                 "tick_work_pct": tel.tick_load_pct if tel else None,
                 "tick_work_max_pct": tel.tick_load_max_pct if tel else None,
-                "setpoints_kpa": list(_LOAD_KPA)}
+                "setpoints_kpa": list(REGULATING_KPA)}
     finally:
         backend.close()
     rows = [("backend", data["backend"]),
             ("CPU use (awake cycles)", _fmt(data["cpu_load_pct"], "%")),
             ("control tick work (last, max)",
              f"{data['tick_work_pct']} %, {data['tick_work_max_pct']} %"),
-            ("while regulating (kPa)", ", ".join(f"{p:g}" for p in _LOAD_KPA))]
+            ("while regulating (kPa)", ", ".join(f"{p:g}" for p in REGULATING_KPA))]
     return Output(data, format_table(rows))

@@ -13,28 +13,29 @@ import numpy as np
 
 from ..bench import timeit_us
 from ..design import PAPER_PROTOTYPE
+from ..units import KPA, MS
 
 __all__ = ["run"]
 
 
 def run() -> dict:
     from . import protocol as P
-    from .hil import run_fault, run_step, run_watchdog
+    from .hil import REGULATING_KPA, run_fault, run_step, run_watchdog
     from .plant import PneumaticPlant
     from .simavr import SimavrBackend
 
     out: dict = {}
     with SimavrBackend(PAPER_PROTOTYPE) as b:
-        r = run_step(b, "R", 689.4e3)
+        r = run_step(b, "R", 689.4 * KPA)
         out.update({
-            "hil_step_rise_time_ms": r.rise_time_s * 1e3,
+            "hil_step_rise_time_ms": r.rise_time_s / MS,
             "hil_step_overshoot_pct": r.overshoot_pct,
-            "hil_step_settling_time_ms": r.settling_time_s * 1e3,
-            "hil_step_steady_state_error_kpa": r.steady_state_error_pa / 1e3,
+            "hil_step_settling_time_ms": r.settling_time_s / MS,
+            "hil_step_steady_state_error_kpa": r.steady_state_error_pa / KPA,
         })
     with SimavrBackend(PAPER_PROTOTYPE) as b:
         # all three muscles regulating at pressures of the paper's Figs. 15-18
-        b.set_pressures([689.4e3, 413e3, 551.6e3])
+        b.set_pressures([p * KPA for p in REGULATING_KPA])
         b.advance(0.3)
         b.reset_load()
         t0 = time.perf_counter()
@@ -45,22 +46,22 @@ def run() -> dict:
         out["hil_lockstep_speed_x_realtime"] = 2.0 / wall
     with SimavrBackend(PAPER_PROTOTYPE) as b:
         w = run_watchdog(b)
-        out["hil_watchdog_vent_ms"] = w.vent_started_s * 1e3
-        out["hil_watchdog_below_20kpa_ms"] = w.below_20kpa_s * 1e3
+        out["hil_watchdog_vent_ms"] = w.vent_started_s / MS
+        out["hil_watchdog_below_20kpa_ms"] = w.below_20kpa_s / MS
     with SimavrBackend(PAPER_PROTOTYPE) as b:
         f = run_fault(b, "estop-noise")  # the first E-stop frame corrupted on the wire
-        out["hil_estop_noise_vent_ms"] = f.reaction_s * 1e3
-        out["hil_estop_noise_final_max_kpa"] = float(np.max(f.final_pa)) / 1e3
+        out["hil_estop_noise_vent_ms"] = f.reaction_s / MS
+        out["hil_estop_noise_final_max_kpa"] = float(np.max(f.final_pa)) / KPA
     with SimavrBackend(PAPER_PROTOTYPE, lockstep=False, record=True) as b:
         f = run_fault(b, "host-stall")  # paced: the host loop stops, in real time
-        out["hil_host_stall_vent_ms"] = f.reaction_s * 1e3
-        out["hil_host_stall_final_max_kpa"] = float(np.max(f.final_pa)) / 1e3
+        out["hil_host_stall_vent_ms"] = f.reaction_s / MS
+        out["hil_host_stall_final_max_kpa"] = float(np.max(f.final_pa)) / KPA
     with SimavrBackend(PAPER_PROTOTYPE) as b:
         # 100 valid HELLO frames back to back, each wanting an answer
-        b.set_pressures([689.4e3, 413e3, 551.6e3])
+        b.set_pressures([p * KPA for p in REGULATING_KPA])
         b.advance(0.3)
         b.request(P.MSG_RESET)
-        b.set_pressures([689.4e3, 413e3, 551.6e3])
+        b.set_pressures([p * KPA for p in REGULATING_KPA])
         b.advance(0.02)
         b.link.send_raw(b"".join(P.build_frame(P.MSG_HELLO, i) for i in range(100)))
         b.advance(0.2)
@@ -73,7 +74,7 @@ def run() -> dict:
     parser = P.FrameParser()
     out["protocol_parse_telemetry_us"] = timeit_us(
         lambda: P.decode_message(parser.feed(wire)[0]))
-    payload = P.encode_setpoints([689.4e3, 0, 0])
+    payload = P.encode_setpoints([689.4 * KPA, 0, 0])
     out["protocol_build_setpoint_us"] = timeit_us(
         lambda: P.build_frame(P.MSG_SETPOINT, 3, payload))
     return out

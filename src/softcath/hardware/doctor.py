@@ -35,7 +35,9 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES
 from ..errors import BackendError, InputError
+from ..units import KPA, MS
 from . import protocol as P
+from .plant import DM3_S_BAR
 
 __all__ = ["Check", "DoctorReport", "run_doctor", "inject_wiring_fault", "WIRING_FAULTS",
            "OFFSET_LIMIT_KPA", "NOISE_LIMIT_KPA", "LEAK_LIMIT_KPA_S", "WATCHDOG_LIMIT_MS"]
@@ -79,7 +81,7 @@ def inject_wiring_fault(plant, kind: str) -> str:
     elif kind == "unplugged":
         f.sensor_volts[1] = 0.0
     else:
-        f.leak[2] = 0.0002 * 1e-3 / 1e5
+        f.leak[2] = 0.0002 * DM3_S_BAR
     return WIRING_FAULTS[kind]
 
 
@@ -165,8 +167,8 @@ class _Session:
         fr = self.frames(after_tick)
         if not fr:
             raise BackendError("no telemetry from the firmware during the check")
-        return (np.array([t.tick_ms for t in fr]) / 1e3,
-                np.array([t.measured_pa for t in fr]) / 1e3)
+        return (np.array([t.tick_ms for t in fr]) * MS,
+                np.array([t.measured_pa for t in fr]) / KPA)
 
     def fresh(self) -> None:
         """Vent every line through the E-stop (every bleed output open, whatever the
@@ -193,11 +195,11 @@ def _handshake(s: _Session) -> Check:
                      "HELLO: flash it (softcath firmware flash --port PORT)")
     values = {"protocol": info.proto_version, "firmware": f"{info.fw_version >> 8}."
               f"{info.fw_version & 0xFF}", "baud": info.baud,
-              "max_setpoint_kpa": info.max_setpoint_pa / 1e3,
-              "trip_kpa": info.overpressure_pa / 1e3,
+              "max_setpoint_kpa": info.max_setpoint_pa / KPA,
+              "trip_kpa": info.overpressure_pa / KPA,
               "heartbeat_timeout_ms": info.heartbeat_timeout_ms}
     figure = (f"protocol {info.proto_version}, firmware {values['firmware']}, "
-              f"{info.baud} baud, trip {info.overpressure_pa / 1e3:g} kPa")
+              f"{info.baud} baud, trip {info.overpressure_pa / KPA:g} kPa")
     if info.proto_version != P.PROTO_VERSION:
         return Check("handshake", "fail", figure, values,
                      f"the board runs protocol {info.proto_version}, this softcath speaks "
@@ -257,7 +259,7 @@ def _valve(s: _Session, i: int, sensors_ok: list[bool]) -> Check:
     _, base = s.pressures(t0)
     base = base.mean(axis=0)
     sp = np.zeros(3)
-    sp[i] = 150e3
+    sp[i] = 150 * KPA
     t1 = s.tick()
     s.b.set_pressures(sp)
     s.wait(0.06)
@@ -302,7 +304,7 @@ def _valve(s: _Session, i: int, sensors_ok: list[bool]) -> Check:
 
 def _leak(s: _Session, sensors_ok: list[bool]) -> Check:
     s.fresh()
-    s.b.set_pressures(np.full(3, 300e3))
+    s.b.set_pressures(np.full(3, 300 * KPA))
     s.wait(0.4)
     shut = P.Gains(0.004, 0.03, 1.5e-5, deadband=1.0)  # |u| never exceeds 100 %: valves shut
     s.b.set_gains(shut)
@@ -335,7 +337,7 @@ def _leak(s: _Session, sensors_ok: list[bool]) -> Check:
 
 def _watchdog(s: _Session) -> Check:
     s.fresh()
-    s.b.set_pressures(np.full(3, 200e3))
+    s.b.set_pressures(np.full(3, 200 * KPA))
     s.wait(0.3)
     t0 = s.tick()
     s.wait(0.5, beat=False)
@@ -363,12 +365,12 @@ def _trip(s: _Session, i: int, sensors_ok: list[bool]) -> Check:
     if not sensors_ok[i]:
         return Check(check, "skip", "-", look_at=f"transducer {name} failed: fix it first")
     s.fresh()
-    ack = s.b.request(P.MSG_CONFIG, P.encode_config(10, TRIP_TEST_KPA * 1e3))
+    ack = s.b.request(P.MSG_CONFIG, P.encode_config(10, TRIP_TEST_KPA * KPA))
     if ack.result != P.ACK_OK:
         return Check(check, "fail", f"CONFIG answered {ack.result_name}",
                      look_at="the firmware does not take a lowered trip: flash this version")
     sp = np.zeros(3)
-    sp[i] = TRIP_SETPOINT_KPA * 1e3
+    sp[i] = TRIP_SETPOINT_KPA * KPA
     t0 = s.tick()
     s.b.set_pressures(sp)
     s.wait(0.3)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BackendError, InputError
+from ..units import KPA, MS
 from .firmware import artifact, build_dir, ensure_built, firmware_dir, toolchain_missing
 from .plant import PneumaticPlant
 
@@ -252,7 +253,7 @@ def image_matches_hex(image: bytes, hex_data: dict[int, int]) -> bool:
 
 
 def run_hil_flash(design, *, baud: int = DEFAULT_BAUD, muscle: str = "R",
-                  to_pa: float = 689.4e3, duration_s: float = 1.0, keep_backend: bool = False):
+                  to_pa: float = 689.4 * KPA, duration_s: float = 1.0, keep_backend: bool = False):
     """Flash the firmware into a simulated factory-fresh Mega through its bootloader, boot the
     image the bootloader wrote, and run the step on it.
 
@@ -290,7 +291,7 @@ def run_hil_flash(design, *, baud: int = DEFAULT_BAUD, muscle: str = "R",
     try:
         t, _, fill, bleed = backend.trace.arrays()
         boot_s = backend.boot_to_hello_s
-        report["boot_to_hello_ms"] = None if boot_s is None else boot_s * 1e3
+        report["boot_to_hello_ms"] = None if boot_s is None else boot_s / MS
         report["link_baud"] = backend.last_state.uart_baud
         booting = t <= (boot_s if boot_s is not None else t[-1])
         report["vented_while_booting"] = bool(np.all(fill[booting] <= 0.001)

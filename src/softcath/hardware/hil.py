@@ -25,11 +25,16 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES, EndEffectorDesign
 from ..errors import BackendError, InputError, check_range
+from ..units import KPA, MS
 from . import protocol as P
 from .backend import PressureBackend, open_backend
 
 __all__ = ["StepResult", "WatchdogResult", "FaultResult", "step_metrics", "run_step",
-           "run_watchdog", "run_fault", "open_hil_backend", "FAULT_KINDS"]
+           "run_watchdog", "run_fault", "open_hil_backend", "FAULT_KINDS", "REGULATING_KPA"]
+
+#: Set-points that keep all three regulators busy, R G B in kPa: the pressures of the
+#: paper's Figs. 15-18 (689.4 kPa = 100 psi, 413 and 551.6 kPa).
+REGULATING_KPA = (689.4, 413.0, 551.6)
 
 FAULT_KINDS = ("overpressure", "sensor", "garbage", "estop", "estop-noise", "host-stall")
 #: Fault kinds that need the paced co-simulation: they are about the host's threads.
@@ -121,17 +126,17 @@ class StepResult:
     def to_dict(self, *, trace: bool = True) -> dict:
         out = {
             "backend": self.backend, "muscle": self.muscle,
-            "from_kpa": self.from_pa / 1e3, "to_kpa": self.to_pa / 1e3,
-            "rise_time_ms": self.rise_time_s * 1e3, "overshoot_pct": self.overshoot_pct,
-            "settling_time_ms": self.settling_time_s * 1e3, "settled": self.settled,
-            "steady_state_error_kpa": self.steady_state_error_pa / 1e3,
-            "peak_kpa": float(np.max(self.pressure_pa)) / 1e3,
+            "from_kpa": self.from_pa / KPA, "to_kpa": self.to_pa / KPA,
+            "rise_time_ms": self.rise_time_s / MS, "overshoot_pct": self.overshoot_pct,
+            "settling_time_ms": self.settling_time_s / MS, "settled": self.settled,
+            "steady_state_error_kpa": self.steady_state_error_pa / KPA,
+            "peak_kpa": float(np.max(self.pressure_pa)) / KPA,
             "trace_source": self.trace_source,
             "cpu_load_pct": None if self.cpu_load is None else self.cpu_load * 100.0,
         }
         if trace:
-            out["trace"] = {"time_ms": (self.time_s * 1e3).round(3).tolist(),
-                            "pressure_kpa": (self.pressure_pa / 1e3).round(3).tolist()}
+            out["trace"] = {"time_ms": (self.time_s / MS).round(3).tolist(),
+                            "pressure_kpa": (self.pressure_pa / KPA).round(3).tolist()}
         return out
 
 
@@ -139,15 +144,15 @@ def _muscle_index(design: EndEffectorDesign, muscle: str) -> int:
     return design.muscle_index(muscle)
 
 
-def run_step(backend: PressureBackend, muscle: str = "R", to_pa: float = 689.4e3, *,
+def run_step(backend: PressureBackend, muscle: str = "R", to_pa: float = 689.4 * KPA, *,
              from_pa: float = 0.0, duration_s: float = 1.0, hold_s: float = 0.3,
              poll_s: float = 0.002) -> StepResult:
     """Step one muscle from ``from_pa`` to ``to_pa`` (Pa) and measure the response."""
     design = backend.design
     i = _muscle_index(design, muscle)
-    check_range("to pressure", to_pa, "kPa", 0.0, design.max_pressure, scale=1e-3)
-    check_range("from pressure", from_pa, "kPa", 0.0, design.max_pressure, scale=1e-3)
-    check_range("duration", duration_s, "ms", 0.05, 30.0, scale=1e3)
+    check_range("to pressure", to_pa, "kPa", 0.0, design.max_pressure, scale=1 / KPA)
+    check_range("from pressure", from_pa, "kPa", 0.0, design.max_pressure, scale=1 / KPA)
+    check_range("duration", duration_s, "ms", 0.05, 30.0, scale=1 / MS)
     if to_pa == from_pa:
         raise InputError("the step needs different from and to pressures (kPa)")
     start = np.zeros(3)
@@ -209,15 +214,15 @@ class WatchdogResult:
     pressure_pa: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 3)))
 
     def to_dict(self, *, trace: bool = False) -> dict:
-        out = {"backend": self.backend, "start_kpa": (self.start_pa / 1e3).tolist(),
-               "vent_started_ms": self.vent_started_s * 1e3,
-               "below_20kpa_ms": self.below_20kpa_s * 1e3,
-               "final_kpa": (self.final_pa / 1e3).tolist(),
-               "final_max_kpa": float(np.max(self.final_pa)) / 1e3,
+        out = {"backend": self.backend, "start_kpa": (self.start_pa / KPA).tolist(),
+               "vent_started_ms": self.vent_started_s / MS,
+               "below_20kpa_ms": self.below_20kpa_s / MS,
+               "final_kpa": (self.final_pa / KPA).tolist(),
+               "final_max_kpa": float(np.max(self.final_pa)) / KPA,
                "fault": list(self.faults), "flags": list(self.flags)}
         if trace:
-            out["trace"] = {"time_ms": (self.time_s * 1e3).round(3).tolist(),
-                            "pressure_kpa": (self.pressure_pa / 1e3).round(3).tolist()}
+            out["trace"] = {"time_ms": (self.time_s / MS).round(3).tolist(),
+                            "pressure_kpa": (self.pressure_pa / KPA).round(3).tolist()}
         return out
 
 
@@ -233,11 +238,11 @@ def _vent_index(fill: np.ndarray, bleed: np.ndarray, after: int) -> int | None:
     return None if idx.size == 0 else after + int(idx[0])
 
 
-def run_watchdog(backend, pressure_pa: float = 689.4e3, *, hold_s: float = 0.5,
+def run_watchdog(backend, pressure_pa: float = 689.4 * KPA, *, hold_s: float = 0.5,
                  observe_s: float = 1.5) -> WatchdogResult:
     """Pressurise every muscle, stop the heartbeat, and time the firmware's vent."""
     _require_lockstep(backend, "the watchdog test")
-    check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1e-3)
+    check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1 / KPA)
     backend.set_pressures(np.full(3, pressure_pa))
     backend.advance(hold_s)
     start = backend.plant.muscle_pa.copy()
@@ -256,7 +261,7 @@ def run_watchdog(backend, pressure_pa: float = 689.4e3, *, hold_s: float = 0.5,
         vent, below, final = math.nan, math.nan, p[-1]
     else:
         vent = float(t[k] - t_last)
-        low = np.nonzero(np.max(p[k:], axis=1) < 20e3)[0]
+        low = np.nonzero(np.max(p[k:], axis=1) < 20 * KPA)[0]
         below = math.nan if low.size == 0 else float(t[k + int(low[0])] - t_last)
         j = min(len(t) - 1, int(np.searchsorted(t, t[k] + 1.0)))
         final = p[j]
@@ -284,11 +289,11 @@ class FaultResult:
 
     def to_dict(self) -> dict:
         return {"backend": self.backend, "kind": self.kind, "injected": self.injected,
-                "vented": self.vented, "reaction_ms": self.reaction_s * 1e3,
-                "vent_started_ms": self.reaction_s * 1e3,
-                "peak_kpa": self.peak_pa / 1e3, "final_kpa": (self.final_pa / 1e3).tolist(),
+                "vented": self.vented, "reaction_ms": self.reaction_s / MS,
+                "vent_started_ms": self.reaction_s / MS,
+                "peak_kpa": self.peak_pa / KPA, "final_kpa": (self.final_pa / KPA).tolist(),
                 "fault": list(self.faults), "flags": list(self.flags),
-                "setpoints_kpa": (self.setpoints_pa / 1e3).tolist(),
+                "setpoints_kpa": (self.setpoints_pa / KPA).tolist(),
                 "counters": self.counters}
 
 
@@ -302,16 +307,16 @@ def _counters(t: P.Telemetry | None) -> dict:
 def _garbage(seed: int = 7) -> list[bytes]:
     """Noise and damaged frames that must change nothing: each ends with a delimiter."""
     rng = np.random.default_rng(seed)
-    bad_sp = bytearray(P.build_frame(P.MSG_SETPOINT, 200, P.encode_setpoints([800e3] * 3)))
+    bad_sp = bytearray(P.build_frame(P.MSG_SETPOINT, 200, P.encode_setpoints([800 * KPA] * 3)))
     bad_sp[3] ^= 0x04  # one flipped bit in the payload
-    truncated = P.build_frame(P.MSG_SETPOINT, 201, P.encode_setpoints([800e3] * 3))[:5]
+    truncated = P.build_frame(P.MSG_SETPOINT, 201, P.encode_setpoints([800 * KPA] * 3))[:5]
     return [bytes(rng.integers(1, 256, 40, dtype=np.uint8)) + b"\x00",
             bytes(bad_sp), truncated + b"\x00", b"\x11" * 300 + b"\x00",
             P.build_frame(0x55, 202, b"\x01\x02"),                       # unknown type
             P.build_frame(P.MSG_SETPOINT, 203, b"\x10\x27")]             # short payload
 
 
-def run_fault(backend, kind: str, *, pressure_pa: float = 689.4e3, hold_s: float = 0.4,
+def run_fault(backend, kind: str, *, pressure_pa: float = 689.4 * KPA, hold_s: float = 0.4,
               observe_s: float = 1.0, muscle: str = "R") -> FaultResult:
     """Inject one fault (one of :data:`FAULT_KINDS`) and report what the firmware did.
 
@@ -326,7 +331,7 @@ def run_fault(backend, kind: str, *, pressure_pa: float = 689.4e3, hold_s: float
         return _run_host_stall(backend, pressure_pa, hold_s, observe_s)
     _require_lockstep(backend, f"the {kind} fault test")
     i = _muscle_index(backend.design, muscle)
-    check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1e-3)
+    check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1 / KPA)
     target = np.zeros(3)
     target[i] = pressure_pa
     if kind == "estop-noise":
@@ -434,7 +439,7 @@ def _run_host_stall(backend, pressure_pa: float, hold_s: float, observe_s: float
             and backend.record):
         raise InputError("the host-stall fault test needs the paced simavr back-end with its "
                          "trace (--backend simavr): it stops a host thread in real time")
-    check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1e-3)
+    check_range("pressure", pressure_pa, "kPa", 0.0, backend.design.max_pressure, scale=1 / KPA)
     target = np.full(3, float(pressure_pa))
     for _attempt in range(_STALL_ATTEMPTS):
         t_fault, before = _pressurise_then_stall(backend, target, hold_s)

@@ -58,7 +58,7 @@ RHO_ANR = 1.185
 T_ANR = 293.15
 
 #: 1 dm^3/(s bar) (the catalogue unit of sonic conductance) in m^3/(s Pa).
-_DM3_S_BAR = 1e-3 / 1e5
+DM3_S_BAR = 1e-3 / 1e5
 
 
 @dataclass(frozen=True)
@@ -88,13 +88,13 @@ class PlantParams:
     """Reservoir pressure at t = 0, gauge Pa (assumed: just below cut-out, as the
     compressor leaves it after a cycle)."""
 
-    flow_control_conductance: float = 0.01 * _DM3_S_BAR
+    flow_control_conductance: float = 0.01 * DM3_S_BAR
     """Sonic conductance of each flow-control (needle) valve, m^3/(s Pa) (assumed:
     0.01 dm^3/(s bar); the paper says only that it "limits the volume flow rate")."""
-    fill_conductance: float = 0.05 * _DM3_S_BAR
+    fill_conductance: float = 0.05 * DM3_S_BAR
     """Sonic conductance of a fully open proportional fill valve, m^3/(s Pa)
     (assumed: 0.05 dm^3/(s bar), a miniature proportional valve of ~0.5 mm orifice)."""
-    bleed_conductance: float = 0.05 * _DM3_S_BAR
+    bleed_conductance: float = 0.05 * DM3_S_BAR
     """Sonic conductance of a fully open bleed valve, m^3/(s Pa) (same valve type)."""
     critical_ratio: float = 0.4
     """Critical pressure ratio b of the valves (assumed; small valves lie near 0.3-0.5)."""

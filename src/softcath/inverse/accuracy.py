@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..units import MM
 from .solve import IKSolver
 
 __all__ = ["AccuracySurvey", "survey", "angle_between"]
@@ -75,13 +76,13 @@ class AccuracySurvey:
             "paper_far_reach_mean_angle_deg":
                 math.degrees(float(np.mean(self.paper_angle_rad[far]))) if far.any()
                 else float("nan"),
-            "paper_max_error_mm": mx(self.paper_error_m) * 1e3,
-            "paper_rms_error_mm": rms(self.paper_error_m) * 1e3,
+            "paper_max_error_mm": mx(self.paper_error_m) / MM,
+            "paper_rms_error_mm": rms(self.paper_error_m) / MM,
             "model_reachable_targets": int(reach.sum()),
-            "model_max_error_mm": mx(self.model_error_m[reach]) * 1e3,
+            "model_max_error_mm": mx(self.model_error_m[reach]) / MM,
             "model_max_angle_deg": math.degrees(mx(self.model_angle_rad[reach])),
             "model_outside_workspace_targets": int(self.model_clamped.sum()),
-            "model_outside_max_error_mm": mx(self.model_error_m[self.model_clamped]) * 1e3,
+            "model_outside_max_error_mm": mx(self.model_error_m[self.model_clamped]) / MM,
             "model_not_converged": int((~self.model_converged).sum()),
         }
 

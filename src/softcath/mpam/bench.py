@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from ..units import KPA, NS, UM, US
+
 __all__ = ["run"]
 
 
@@ -29,25 +31,25 @@ def run() -> dict[str, float]:
 
     muscle = PAPER_PROTOTYPE.muscle
     model = get_model("improved")
-    p = np.linspace(0.0, 827e3, 1000)
+    p = np.linspace(0.0, 827 * KPA, 1000)
     batch = timeit_us(lambda: model.contraction(muscle, p))
     loaded = timeit_us(lambda: model.contraction(muscle, p, 1.0))
-    scalar = timeit_us(lambda: model.contraction(muscle, 689.4e3))
+    scalar = timeit_us(lambda: model.contraction(muscle, 689.4 * KPA))
     fast_contraction.cache_clear()
     t0 = time.perf_counter()
     fc = fast_contraction(muscle)
     build = time.perf_counter() - t0
     rng = np.random.default_rng(1)
-    pr = rng.uniform(0.0, 827e3, 100_000)
+    pr = rng.uniform(0.0, 827 * KPA, 100_000)
     fr = rng.uniform(0.0, 2.5, 100_000)
-    fast_scalar = timeit_us(lambda: fc(689.4e3, 1.69))
+    fast_scalar = timeit_us(lambda: fc(689.4 * KPA, 1.69))
     fast_batch = timeit_us(lambda: fc(pr, fr), repeat=3)
     return {
         "mpam_batch_us_per_point": batch / p.size,
         "mpam_batch_loaded_us_per_point": loaded / p.size,
         "mpam_scalar_us": scalar,
         "mpam_fast_scalar_us": fast_scalar,
-        "mpam_fast_batch_ns_per_point": fast_batch * 1e3 / pr.size,
+        "mpam_fast_batch_ns_per_point": fast_batch * US / NS / pr.size,
         "mpam_fast_build_s": build,
-        "mpam_fast_max_error_um": fc.max_error * 1e6,
+        "mpam_fast_max_error_um": fc.max_error / UM,
     }

@@ -20,7 +20,12 @@ import time
 
 import numpy as np
 
+from ..units import KPA, MS
+
 __all__ = ["run", "RANGES"]
+
+#: The sweep size the per-design time is projected to (``sweep_projected_1000_s``).
+PROJECTED_DESIGNS = 1000
 
 #: The design ranges of the sweep benchmark (muscle length, braid angle, offset, segments).
 RANGES = ("muscle_length_mm=35:60", "braid_angle_deg=25:45", "muscle_offset_mm=3:6",
@@ -48,7 +53,7 @@ def run(designs: int = 30, pressures: int = 100, model: str | None = None) -> di
 
     truth = with_display_values(PAPER_PROTOTYPE, [get_parameter(n) for n in
                                                   ("theta0", "gap", "phi")], [33.0, 0.12, 4.0])
-    p, f = np.meshgrid(np.linspace(150e3, 800e3, 8), np.linspace(0.0, 1.5, 4))
+    p, f = np.meshgrid(np.linspace(150 * KPA, 800 * KPA, 8), np.linspace(0.0, 1.5, 4))
     p, f = p.ravel(), f.ravel()
     c = np.asarray(get_model("tondu").contraction(truth.muscle, p, f))
     c = c + np.random.default_rng(0).normal(0.0, 2e-5, c.size)
@@ -57,9 +62,9 @@ def run(designs: int = 30, pressures: int = 100, model: str | None = None) -> di
     calibrate(PAPER_PROTOTYPE, [table], "theta0,gap,phi", model="tondu")
     fit = time.perf_counter() - t1
     return {
-        "sweep_ms_per_design": per * 1e3,
-        "sweep_cpu_ms_per_design": cpu * 1e3,
-        "sweep_projected_1000_s": 1000 * cpu / cores,
+        "sweep_ms_per_design": per / MS,
+        "sweep_cpu_ms_per_design": cpu / MS,
+        "sweep_projected_1000_s": cpu * PROJECTED_DESIGNS / cores,
         "sweep_model": res.model,
-        "calibrate_fit_ms": fit * 1e3,
+        "calibrate_fit_ms": fit / MS,
     }

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..design import design_to_dict
 from ..errors import InputError, check_writable_path
+from ..units import KPA
 from .evaluate import CURVE_COLUMNS
 from .runner import SweepResult
 
@@ -65,7 +66,7 @@ def _meta(res: SweepResult) -> dict[str, str]:
         "workers": str(res.workers),
         "elapsed_s": f"{res.elapsed_s:.6g}",
         "parameters": json.dumps(list(res.space.names)),
-        "pressures_kpa": json.dumps([round(float(v) / 1e3, 9) for v in res.pressures_pa]),
+        "pressures_kpa": json.dumps([round(float(v) / KPA, 9) for v in res.pressures_pa]),
         "base_design": json.dumps(design_to_dict(res.space.base), default=str),
     }
 

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..units import MM
 
 __all__ = [
     "Camera",
@@ -294,7 +295,7 @@ def synthetic_rig(azimuths_deg=(-45.0, 45.0), elevation_deg: float = 20.0,
     return StereoRig(cams[0], cams[1], info={"source": "synthetic_rig",
                                              "azimuths_deg": list(azimuths_deg),
                                              "elevation_deg": elevation_deg,
-                                             "distance_mm": distance * 1e3})
+                                             "distance_mm": distance / MM})
 
 
 # ------------------------------------------------------------------ the file
@@ -304,7 +305,7 @@ def _camera_to_dict(cam: Camera) -> dict[str, Any]:
         "K": cam.K.tolist(),
         "dist": cam.dist.tolist(),
         "R": cam.R.tolist(),
-        "t_mm": (cam.t * 1e3).tolist(),
+        "t_mm": (cam.t / MM).tolist(),
         "image_size": list(cam.image_size),
     }
 
@@ -338,7 +339,7 @@ def _camera_from_dict(data: Any, name: str, where: str) -> Camera:
         K = np.array(data["K"], dtype=float)
         dist = np.array(data["dist"], dtype=float)
         R = np.array(data["R"], dtype=float)
-        t = np.array(data["t_mm"], dtype=float) * 1e-3
+        t = np.array(data["t_mm"], dtype=float) * MM
     except (TypeError, ValueError):
         raise InputError(f"{where}: camera '{name}' has a non-numeric K, dist, R or t_mm"
                          ) from None
