@@ -395,3 +395,21 @@ def test_fast_table_is_cached_on_disk(tmp_path, monkeypatch):
     monkeypatch.setattr(rod_fast, "_TABLES", {})
     rebuilt = rod_fast.rod_table(D, progress=said.append)
     assert said and rebuilt.tip(p) == built.tip(p)
+
+
+def test_fast_table_on_the_physical_law_is_within_the_target():
+    """The braid-energy law of the physical preset has corners in pressure (the tube
+    meeting the braid, a muscle going slack) that a uniform 33^3 grid misses by
+    0.24 mm; the refined nodes must bring the table within the fast path's 0.05 mm."""
+    from softcath.kinematics.rod_fast import rod_table
+
+    table = rod_table(PAPER_PROTOTYPE)
+    assert PAPER_PROTOTYPE.muscle.law == "braid-energy" and table.converged
+    assert table.max_error_m <= 0.025e-3                  # its own check, as built
+    rng = np.random.default_rng(23)
+    p = rng.uniform(0, PAPER_PROTOTYPE.max_pressure, (400, 3))
+    p[:100, 0] = 0.0
+    p[100:200, 1:] = 0.0
+    p[200:300, 2] = rng.uniform(40e3, 100e3, 100)        # the corners' band
+    ref = uniform_result(PAPER_PROTOTYPE, solve_uniform(PAPER_PROTOTYPE, p))
+    assert np.linalg.norm(table.tips(p) - ref.tip, axis=-1).max() <= 0.05e-3

@@ -3,11 +3,16 @@
 Without an external wrench the rod's pose is fixed by three numbers, the
 body-frame curvature ``(u1, u2)`` and the axial strain ``eps`` (the twist is
 zero: three tendons parallel to the backbone make no torque about it,
-:mod:`.rod`), and those are smooth functions of the three pressures. A
-:class:`RodTable` solves :func:`~.rod.solve_uniform` once per design and law on
-a regular ``G x G x G`` grid of ``[0, p_max]^3`` (one batched Newton solve),
-then interpolates the curvature, strain and tensions trilinearly; the tip,
-its tangent and the catheter tip follow from them in closed form (the arc).
+:mod:`.rod`), and those are functions of the three pressures, smooth but for
+the law's corners (the braid-energy law's tube meeting the braid, a muscle
+going slack). A :class:`RodTable` solves :func:`~.rod.solve_uniform` once per
+design and law on a ``G x G x G`` tensor grid of ``[0, p_max]^3`` whose nodes
+(the same on every axis) start evenly spaced and are refined where lines
+through the cube show the linear interpolant off (:func:`_refine_axis`: close
+together around the corners, 3.2 kPa apart there for the prototype's
+braid-energy law, 17-52 kPa elsewhere), then interpolates the curvature,
+strain and tensions trilinearly; the tip, its tangent and the catheter tip
+follow from them in closed form (the arc).
 When it is built it measures its own largest tip error against the direct
 solve at points between the grid nodes (:attr:`RodTable.max_error_m`), so
 that the accuracy it claims is a measured one.
@@ -24,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from bisect import bisect_right
 from collections.abc import Callable
 from functools import lru_cache
 
@@ -36,13 +42,15 @@ from .rod import RodState, arc_pose, solve_uniform, uniform_result
 
 __all__ = ["RodTable", "rod_table", "FAST_GRID_POINTS", "build_progress"]
 
-#: Grid points per pressure axis (17^3 = 4,913 uniform solves when built).
+#: Evenly spaced grid points per pressure axis the nodes start from (17: 51 kPa apart).
 FAST_GRID_POINTS = 17
-#: A table whose measured tip error exceeds this is rebuilt on a twice finer grid
-#: (up to 33 points an axis): the fast path's accuracy target (m).
+#: The fast path's accuracy target (m): the nodes are refined until the table's
+#: own check finds its tip within this of the exact solve (the bench holds 0.05 mm).
 FAST_TARGET_ERROR_M = 0.025e-3
 #: Layout of the arrays a table is stored as (part of the disk cache's key).
-TABLE_LAYOUT = 1
+TABLE_LAYOUT = 2
+#: The most nodes per axis a table refines to (97^3 = 912,673 solves, 44 MB).
+MAX_AXIS_NODES = 97
 
 #: Where table builds report progress when the caller names nowhere: a callable
 #: taking one line of text, or None (silent). The command line sets it to stderr.
@@ -57,16 +65,22 @@ class RodTable:
                  seed: int = 0, target_error_m: float | None = FAST_TARGET_ERROR_M,
                  progress: Callable[[str], None] | None = None) -> None:
         self._progress = progress
+        self.design, self.mpam_model = design, mpam_model
+        nodes = np.linspace(0.0, design.max_pressure, int(points))
+        if target_error_m is not None:
+            nodes = _refine_axis(design, mpam_model, nodes, 0.5 * target_error_m)
         for _ in range(3):
-            self._build(design, mpam_model, points, check_points, seed)
+            self._build(design, mpam_model, nodes, check_points, seed)
             if target_error_m is None or not self.max_error_m > target_error_m \
-                    or points >= 33:
+                    or 2 * nodes.size - 1 > MAX_AXIS_NODES:
                 break
-            points = 2 * points - 1      # halve the spacing, keep the nodes
+            # The lines of _refine_axis missed something: halve every cell.
+            nodes = np.sort(np.concatenate([nodes, 0.5 * (nodes[1:] + nodes[:-1])]))
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The table's data, for a cache on disk (:meth:`from_arrays` reads it back)."""
-        return {"values": self.values, "max_error_m": np.array(self.max_error_m),
+        return {"values": self.values, "nodes": self.nodes,
+                "max_error_m": np.array(self.max_error_m),
                 "converged": np.array(self.converged), "max_twist": np.array(self.max_twist)}
 
     @classmethod
@@ -75,39 +89,40 @@ class RodTable:
         """A table from :meth:`arrays` of the same design and law (the caller checks that)."""
         self = cls.__new__(cls)
         self.design, self.mpam_model, self._progress = design, mpam_model, None
-        self._set_values(design, np.asarray(arrays["values"], dtype=float))
+        self._set_values(design, np.asarray(arrays["values"], dtype=float),
+                         np.asarray(arrays["nodes"], dtype=float))
         self.max_error_m = float(arrays["max_error_m"])
         self.converged = bool(arrays["converged"])
         self.max_twist = float(arrays["max_twist"])
         return self
 
-    def _set_values(self, design, values: np.ndarray) -> None:
+    def _set_values(self, design, values: np.ndarray, nodes: np.ndarray) -> None:
         self.values = values
+        self.nodes = nodes
         self.points = values.shape[0]
         self.pmax = design.max_pressure
         self._flat = self.values.reshape(-1, 6)
         self._flat3 = np.ascontiguousarray(self._flat[:, :3])
         self._py = self.values.tolist()
-        self._h = self.pmax / (self.points - 1)
+        self._nodes = nodes.tolist()
         self.l0 = design.backbone_length
         self.link = design.tip_link_length
 
-    def _build(self, design, mpam_model, points, check_points, seed) -> None:
+    def _build(self, design, mpam_model, nodes, check_points, seed) -> None:
         self.design = design
         self.mpam_model = mpam_model
-        self.points = int(points)
+        g = nodes.size
         self.pmax = design.max_pressure
-        grid = np.linspace(0.0, self.pmax, self.points)
-        pr = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"), axis=-1).reshape(-1, 3)
+        pr = np.stack(np.meshgrid(nodes, nodes, nodes, indexing="ij"), axis=-1).reshape(-1, 3)
         st = _solve_rows(design, mpam_model, pr, self._progress,
                          f"rod table ({design.muscle.law if mpam_model is None else mpam_model}"
-                         f" law, {self.points}^3 grid)")
+                         f" law, {g}^3 nodes)")
         self.converged = bool(np.all(st.converged))
         self.max_twist = float(np.max(np.abs(st.curvature[:, 2])))
-        g = self.points
         # Values at the nodes: u1, u2, eps, tau_R, tau_G, tau_B.
         self._set_values(design, np.concatenate(
-            [st.curvature[:, :2], st.strain[:, None], st.tensions], axis=1).reshape(g, g, g, 6))
+            [st.curvature[:, :2], st.strain[:, None], st.tensions], axis=1).reshape(g, g, g, 6),
+            nodes)
         self.max_error_m = math.nan
         if check_points:
             rng = np.random.default_rng(seed)
@@ -122,9 +137,9 @@ class RodTable:
 
     # ----------------------------------------------------------------- interpolation
     def _weights(self, p: np.ndarray):
-        x = np.clip(p / self._h, 0.0, self.points - 1 - 1e-9)
-        i = np.minimum(x.astype(np.int64), self.points - 2)
-        return i, x - i
+        i = np.clip(np.searchsorted(self.nodes, p, side="right") - 1, 0, self.points - 2)
+        lo = self.nodes[i]
+        return i, np.clip((p - lo) / (self.nodes[i + 1] - lo), 0.0, 1.0)
 
     def interpolate(self, pressures_pa, columns: int = 6) -> np.ndarray:
         """(N, 6) curvature u1, u2 (1/m), strain and tensions (N) at rows of pressures.
@@ -154,15 +169,18 @@ class RodTable:
 
     def tip(self, pressures_pa) -> tuple[float, float, float]:
         """One tip (m) for one pressure triple, in plain floats (the real-time path)."""
-        u1, u2, eps = self._scalar(pressures_pa)[:3]
+        u1, u2, eps = self._scalar(pressures_pa, 3)
         return _arc_tip_scalar(u1, u2, eps, self.l0)
 
-    def _scalar(self, pressures_pa) -> list[float]:
+    def _scalar(self, pressures_pa, columns: int = 6) -> list[float]:
         pr, pg, pb = pressures_pa
-        h, n = self._h, self.points - 2
-        fx, fy, fz = pr / h, pg / h, pb / h
-        i, j, k = min(int(fx), n), min(int(fy), n), min(int(fz), n)
-        tx, ty, tz = fx - i, fy - j, fz - k
+        nodes, n = self._nodes, self.points - 2
+        i = min(max(bisect_right(nodes, pr) - 1, 0), n)
+        j = min(max(bisect_right(nodes, pg) - 1, 0), n)
+        k = min(max(bisect_right(nodes, pb) - 1, 0), n)
+        tx = (pr - nodes[i]) / (nodes[i + 1] - nodes[i])
+        ty = (pg - nodes[j]) / (nodes[j + 1] - nodes[j])
+        tz = (pb - nodes[k]) / (nodes[k + 1] - nodes[k])
         v = self._py
         out = []
         a0, a1 = v[i], v[i + 1]
@@ -172,7 +190,7 @@ class RodTable:
         sx, sy, sz = 1.0 - tx, 1.0 - ty, 1.0 - tz
         w000, w001, w010, w011 = sx * sy * sz, sx * sy * tz, sx * ty * sz, sx * ty * tz
         w100, w101, w110, w111 = tx * sy * sz, tx * sy * tz, tx * ty * sz, tx * ty * tz
-        for q in range(6):
+        for q in range(columns):
             out.append(w000 * c000[q] + w001 * c001[q] + w010 * c010[q] + w011 * c011[q]
                        + w100 * c100[q] + w101 * c101[q] + w110 * c110[q]
                        + w111 * c111[q])
@@ -235,6 +253,56 @@ def _arc_tip_scalar(u1: float, u2: float, eps: float, l0: float):
     return (lat * u2 / k, -lat * u1 / k, s * math.sin(th) / th)
 
 
+def _refine_axis(design, mpam_model, nodes: np.ndarray, target_m: float) -> np.ndarray:
+    """The nodes of one pressure axis (all three share them), refined where the tip bends.
+
+    A law can have corners in pressure (the braid-energy law where the tube
+    meets the braid and where the muscle goes slack: 44-94 kPa for the
+    prototype), where a linear interpolant's error falls only as the spacing,
+    not its square. Along lines of each pressure, with the other two at 0,
+    p_max/2 and p_max, the tip is solved at three points inside every cell and
+    compared with the straight line between its nodes; a cell whose error
+    exceeds ``target_m`` is split into ``ceil(error / target_m)`` equal parts
+    (at most 16), and its neighbours into half as many (a corner moves with the
+    other pressures). Lines, not the cube: 27 x 4 x (cells) solves.
+    """
+    pmax = design.max_pressure
+    levels = (0.0, 0.5 * pmax, pmax)
+    cells = nodes.size - 1
+    frac = np.array([0.0, 0.25, 0.5, 0.75])
+    along = (nodes[:-1, None] + frac * np.diff(nodes)[:, None]).ravel()
+    along = np.append(along, nodes[-1])                       # nodes and 3 points per cell
+    rows = []
+    for axis in range(3):
+        others = [i for i in range(3) if i != axis]
+        for a in levels:
+            for b in levels:
+                r = np.zeros((along.size, 3))
+                r[:, axis] = along
+                r[:, others[0]], r[:, others[1]] = a, b
+                rows.append(r)
+    rows = np.concatenate(rows)
+    st = solve_uniform(design, rows, mpam_model=mpam_model)
+    _, _, tips, _, _ = arc_pose(design, st.curvature, st.strain, nodes=2)
+    tips = tips.reshape(-1, along.size, 3)                    # (lines, points, 3)
+    at_nodes = tips[:, ::4]                                    # (lines, cells + 1, 3)
+    err = np.zeros(cells)
+    for q, f in enumerate(frac[1:], start=1):
+        line = (1 - f) * at_nodes[:, :-1] + f * at_nodes[:, 1:]
+        err = np.maximum(err, np.max(np.linalg.norm(tips[:, q::4][:, :cells] - line, axis=-1),
+                                     axis=0))
+    parts = np.clip(np.ceil(err / target_m), 1, 16).astype(int)
+    spread = np.maximum(parts, np.maximum(np.r_[1, parts[:-1]], np.r_[parts[1:], 1]) // 2)
+    out = [nodes[:1]]
+    for c in range(cells):
+        out.append(np.linspace(nodes[c], nodes[c + 1], spread[c] + 1)[1:])
+    refined = np.concatenate(out)
+    if refined.size > MAX_AXIS_NODES:   # keep the table bounded; the check reports the error
+        keep = np.linspace(0, refined.size - 1, MAX_AXIS_NODES).round().astype(int)
+        refined = refined[np.unique(keep)]
+    return refined
+
+
 def _solve_rows(design, mpam_model, pressures: np.ndarray, progress, what: str) -> RodState:
     """:func:`solve_uniform` on many rows in about ten parts, reporting each to ``progress``."""
     n = pressures.shape[0]
@@ -274,11 +342,14 @@ def cache_name(design: EndEffectorDesign, mpam_model: str | None = None,
 
 
 def _valid(arrays: dict | None) -> bool:
-    if arrays is None or not {"values", "max_error_m", "converged", "max_twist"} <= set(arrays):
+    if arrays is None or not {"values", "nodes", "max_error_m", "converged",
+                              "max_twist"} <= set(arrays):
         return False
-    v = arrays["values"]
-    return (v.ndim == 4 and v.shape[0] >= 2 and v.shape[:3] == (v.shape[0],) * 3
-            and v.shape[3] == 6 and bool(np.all(np.isfinite(v))))
+    v, nodes = arrays["values"], arrays.get("nodes")
+    return (nodes is not None and v.ndim == 4 and v.shape[0] >= 2
+            and v.shape[:3] == (v.shape[0],) * 3 and v.shape[3] == 6
+            and nodes.shape == (v.shape[0],) and bool(np.all(np.diff(nodes) > 0))
+            and bool(np.all(np.isfinite(v))))
 
 
 _TABLES: dict[tuple, RodTable] = {}

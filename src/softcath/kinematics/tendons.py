@@ -63,8 +63,11 @@ class TendonLaw:
     def free_length(self, pressures_pa) -> np.ndarray:
         """Length (m) of the unloaded muscle at each pressure: ``l_m - contraction(P, 0)``."""
         p = np.asarray(pressures_pa, dtype=float)
-        return self.rest_length - np.asarray(self.model.contraction(self.muscle, p, 0.0),
+        # A grid repeats few pressures many times (a table's nodes): solve each once.
+        values, where = np.unique(p, return_inverse=True)
+        free = self.rest_length - np.asarray(self.model.contraction(self.muscle, values, 0.0),
                                              dtype=float)
+        return free[where].reshape(p.shape)
 
     def tension(self, pressures_pa, lengths_m, free_m=None) -> np.ndarray:
         """Tension (N) at each pressure (Pa) and length (m); 0 where slack.
