@@ -36,7 +36,7 @@ setup-python: $(VENV)/.installed
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[all,dev]'
+	$(PY) -m pip install --quiet -e '.[all,dev,test]'
 	touch $@
 
 # Firmware ELF and the simavr harness (firmware/Makefile).

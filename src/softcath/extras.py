@@ -19,6 +19,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "hardware": ("serial",),
     "vision": ("cv2", "matplotlib"),
     "sweep": ("dask", "distributed", "pandas", "pyarrow"),
+    "test": ("elastica",),
 }
 
 
