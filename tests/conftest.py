@@ -22,6 +22,9 @@ import pytest
 
 from softcath.extras import EXTRAS, extra_for_module, missing_modules
 
+#: Fixtures every test may ask for: ``browser`` (Debian's chromium; support/browser.py).
+pytest_plugins = ["support.browser"]
+
 _NO_SKIP = os.environ.get("SOFTCATH_NO_SKIP", "") not in ("", "0")
 
 

@@ -4,6 +4,8 @@ chip says when the server is gone."""
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -11,17 +13,10 @@ pytest.importorskip("fastapi", reason="needs the web extra: pip install 'softcat
 httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
 playwright = pytest.importorskip("playwright.sync_api")
 
-from support.app import chromium, live_server, make_session, wait_for  # noqa: E402
+from support.app import live_server, make_session, wait_for  # noqa: E402
+from support.browser import Page  # noqa: E402
 
 pytestmark = pytest.mark.browser
-
-READY = "() => !!(window.softcath && window.softcath.state && window.softcath.state.step >= 0)"
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 @pytest.fixture(scope="module")
@@ -30,13 +25,12 @@ def server():
         yield srv
 
 
+@contextlib.contextmanager
 def open_page(browser, server, width=1280, height=800):
+    """A tab on the reset server (Playwright's page), closed after the block."""
     httpx.post(server.url + "api/reset")
-    ctx = browser.new_context(viewport={"width": width, "height": height})
-    page = ctx.new_page()
-    page.goto(server.url)
-    wait_for(lambda: page.evaluate(READY))
-    return ctx, page
+    with Page(browser, server.url, width=width, height=height) as p:
+        yield p.page
 
 
 def box(page, selector):
@@ -48,8 +42,7 @@ def centre(b):
 
 
 def test_phone_shows_stick_and_gauges_above_the_fold(browser, server):
-    ctx, page = open_page(browser, server, 375, 667)  # an iPhone SE-sized screen
-    try:
+    with open_page(browser, server, 375, 667) as page:  # an iPhone SE-sized screen
         for sel in ("#stick", "#gauges", "#btn-estop", "#view3d"):
             b = box(page, sel)
             assert b["y"] >= 0 and b["y"] + b["height"] <= 667, (sel, b)
@@ -60,13 +53,10 @@ def test_phone_shows_stick_and_gauges_above_the_fold(browser, server):
         wait_for(lambda: page.locator("#banner").is_visible())
         b = box(page, "#gauges")
         assert b["y"] + b["height"] <= 667, b
-    finally:
-        ctx.close()
 
 
 def test_arrow_keys_move_the_knob_not_only_the_ghost(browser, server):
-    ctx, page = open_page(browser, server)
-    try:
+    with open_page(browser, server) as page:
         pad = box(page, "#stick")
         page.keyboard.down("ArrowRight")
         wait_for(lambda: page.evaluate("() => window.softcath.lastSent && "
@@ -78,13 +68,10 @@ def test_arrow_keys_move_the_knob_not_only_the_ghost(browser, server):
         # The knob sits where the keys put the stick: x / 512 of its travel (39 % of the pad).
         assert kx - px == pytest.approx(x / 512 * 0.39 * pad["width"], abs=2)
         assert ky == pytest.approx(py, abs=1)
-    finally:
-        ctx.close()
 
 
 def test_knob_at_full_deflection_stays_on_its_pad(browser, server):
-    ctx, page = open_page(browser, server)
-    try:
+    with open_page(browser, server) as page:
         pad = box(page, "#stick")
         cx, cy = centre(pad)
         page.mouse.move(cx, cy)
@@ -98,8 +85,6 @@ def test_knob_at_full_deflection_stays_on_its_pad(browser, server):
         assert knob["x"] + knob["width"] <= pad["x"] + pad["width"] + 0.5
         assert knob["y"] + knob["height"] <= pad["y"] + pad["height"] + 0.5
         page.mouse.up()
-    finally:
-        ctx.close()
 
 
 def _distance_to_polygon(q, poly) -> float:
@@ -112,8 +97,7 @@ def _distance_to_polygon(q, poly) -> float:
 
 
 def test_clamped_target_lands_on_the_drawn_outline(browser, server):
-    ctx, page = open_page(browser, server)
-    try:
+    with open_page(browser, server) as page:
         ws = httpx.get(server.url + "api/workspace").json()
         outline = ws["outline_mm"]
         front = box(page, "#front")
@@ -126,29 +110,22 @@ def test_clamped_target_lands_on_the_drawn_outline(browser, server):
             # model to 0.00023 mm). The straight hexagon misses it by up to ~0.3 mm here.
             assert _distance_to_polygon(reached, outline) < 0.01
             httpx.post(server.url + "api/reset")
-    finally:
-        ctx.close()
 
 
 def test_link_chip_not_left_ok_when_the_server_is_gone(browser):
     with live_server(make_session(silence_s=5.0)) as srv:
-        ctx = browser.new_context()
-        page = ctx.new_page()
-        page.goto(srv.url)
-        wait_for(lambda: page.evaluate(READY))
+        p = Page(browser, srv.url)
+        page = p.page
         assert page.locator("#chip-link").inner_text() == "link: ok"
-    try:
+    with p:
         wait_for(lambda: page.locator("#chip-ws").inner_text() == "server: disconnected")
         chip = page.locator("#chip-link")
         assert chip.inner_text() == "link: unknown"
         assert "bad" in chip.get_attribute("class")
-    finally:
-        ctx.close()
 
 
 def test_3d_axes_are_not_in_the_muscles_colours(browser, server):
-    ctx, page = open_page(browser, server)
-    try:
+    with open_page(browser, server) as page:
         wait_for(lambda: page.evaluate("() => window.softcath.framesDrawn > 5"))
         # The colour of the canvas along the x and y axes, 60-80 % of the way out (the
         # grid lines and muscles are elsewhere there): neutral grey, not red or green.
@@ -171,5 +148,3 @@ def test_3d_axes_are_not_in_the_muscles_colours(browser, server):
         for r, g, b in colours:
             assert max(r, g, b) > 80  # the axis was found
             assert max(r, g, b) - min(r, g, b) < 40, (r, g, b)  # grey: not #a33 / #3a3
-    finally:
-        ctx.close()

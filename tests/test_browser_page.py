@@ -21,7 +21,8 @@ httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
 from softcath import PAPER_PROTOTYPE
 from softcath.app.session import TeleopSession
 from softcath.hardware import FirstOrderBackend
-from support.app import chromium, live_server, make_session, wait_for
+from support.app import live_server, make_session, wait_for
+from support.browser import Page
 
 pytestmark = pytest.mark.browser
 
@@ -47,12 +48,6 @@ class LinkBackend(FirstOrderBackend):
 
 
 @pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
-
-
-@pytest.fixture(scope="module")
 def server():
     from support.loop import shared_solver
 
@@ -62,39 +57,6 @@ def server():
     with live_server(session) as srv:
         srv.backend = backend
         yield srv
-
-
-class Page:
-    """One tab on the page, with what it requested and logged."""
-
-    def __init__(self, browser, url, init_script=None):
-        self.context = browser.new_context(viewport={"width": 1280, "height": 800})
-        if init_script:
-            self.context.add_init_script(init_script)
-        self.page = self.context.new_page()
-        self.requests: list[str] = []
-        self.console_errors: list[str] = []
-        self.page.on("request", lambda r: self.requests.append(r.url))
-        self.page.on("console", lambda m: m.type == "error" and self.console_errors.append(m.text))
-        self.page.on("pageerror", lambda e: self.console_errors.append(str(e)))
-        self.page.goto(url)
-        self.wait("window.softcath && window.softcath.state && "
-                  "window.softcath.state.step >= 0 && window.softcath.config")
-
-    def js(self, expr):
-        return self.page.evaluate(expr)
-
-    def state(self):
-        return self.js("window.softcath.state")
-
-    def wait(self, expr, timeout=10.0):
-        """Poll a JS expression until truthy. (Playwright's wait_for_function polls with
-        eval() inside the page, which the page's CSP rightly forbids.)"""
-        return wait_for(lambda: self.page.evaluate(f"() => !!({expr})"), timeout=timeout,
-                        interval=0.02)
-
-    def close(self):
-        self.context.close()
 
 
 @pytest.fixture()

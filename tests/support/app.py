@@ -11,23 +11,14 @@ subprocess) run the shipped chain with the real forward model.
 from __future__ import annotations
 
 import contextlib
-import shutil
 import time
-
-import pytest
 
 from softcath import PAPER_PROTOTYPE
 from softcath.hardware import FirstOrderBackend
 
 from .loop import shared_solver
 
-__all__ = ["make_session", "live_server", "chromium_args", "chromium", "wait_for",
-           "real_chain_available"]
-
-#: Debian's chromium with the flags it needs to run headless as root in a container
-#: (no sandbox, no GPU, no background network traffic).
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run"]
+__all__ = ["make_session", "live_server", "wait_for", "real_chain_available"]
 
 
 def make_session(*, tau_s: float = 0.02, recorder=None, backend=None, **kw):
@@ -59,27 +50,6 @@ def live_server(session, **app_kw):
         yield srv
     finally:
         srv.stop()
-
-
-def chromium_args():
-    """(executable, args) for Playwright, or skip when Debian's chromium is missing."""
-    exe = shutil.which("chromium")
-    if exe is None:
-        pytest.skip("Debian's chromium is not installed (scripts/setup-system.sh installs it)")
-    return exe, CHROMIUM_ARGS
-
-
-@contextlib.contextmanager
-def chromium():
-    """Debian's chromium launched through Playwright (skip when either is missing)."""
-    sync_api = pytest.importorskip("playwright.sync_api")
-    exe, args = chromium_args()
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=exe, args=args)
-        try:
-            yield browser
-        finally:
-            browser.close()
 
 
 def wait_for(predicate, timeout: float = 10.0, interval: float = 0.02):
