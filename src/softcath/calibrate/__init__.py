@@ -1,6 +1,7 @@
 """Calibration: fit a design's uncertain parameters to a user's own measurements.
 
-* :mod:`.data` — the measurement files (CSV, JSON, recordings) and their checks;
+* :mod:`.data` — the measurement files (CSV, JSON, recordings, closed-loop
+  sessions' measured tips) and their checks;
 * :mod:`.params` — the parameters by name (shared with :mod:`softcath.sweep`);
 * :mod:`.fit` — :func:`calibrate` (scipy's ``least_squares`` with bounds, and
   the parameters' confidence intervals) and :func:`write_calibrated_design`.
@@ -16,10 +17,12 @@ from .data import (
     MUSCLE_COLUMNS,
     TIP_COLUMNS,
     MuscleTable,
+    SessionTable,
     TipTable,
     load_csv,
     load_data,
     load_recording,
+    load_session,
     load_tips_json,
 )
 from .fit import (
@@ -49,7 +52,9 @@ __all__ = [
     "load_csv",
     "load_tips_json",
     "load_recording",
+    "load_session",
     "MuscleTable",
+    "SessionTable",
     "TipTable",
     "MUSCLE_COLUMNS",
     "TIP_COLUMNS",

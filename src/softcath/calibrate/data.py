@@ -22,7 +22,9 @@ JSON           measured tips, one object or a list: ``{"tip_mm": [x, y, z],
 SQLite         a ``softcath teleop`` recording (:mod:`softcath.store`): its
                *measured* pressures, joined by time with measured tips given
                separately (the recording's own tip columns are the model's
-               forward kinematics, so fitting them would fit the model to itself)
+               forward kinematics, so fitting them would fit the model to itself);
+               or, without separate tips, a closed-loop session's own measured
+               tips (:func:`load_session`)
 =============  ===================================================================
 
 Every file is checked before any fit: missing or misnamed columns, a column
@@ -57,6 +59,9 @@ __all__ = [
     "load_csv",
     "load_tips_json",
     "load_recording",
+    "load_session",
+    "SessionTable",
+    "MIN_SESSION_DWELLS",
     "check_against_design",
     "EXAMPLES",
     "example_path",
@@ -387,6 +392,172 @@ def _load_tip_times(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return times, tips
 
 
+#: Fewest places a session must hold the tip still at (dwells) before it is fitted.
+MIN_SESSION_DWELLS = 5
+
+
+@dataclass(frozen=True)
+class SessionTable(TipTable):
+    """The measured tips of a closed-loop session and the pressures at them (SI).
+
+    One row per *dwell*: a run of usable steps at the same pressures, averaged
+    (:func:`load_session`); ``dwell_steps`` says how many steps each row holds,
+    and the counts what happened to the other steps. ``tip`` holds the front
+    view only (z NaN).
+    """
+
+    session_id: int = 0
+    steps: int = 0             #: steps in the session
+    measured: int = 0          #: steps with a measured tip
+    tracking_lost: int = 0     #: steps the closed loop had lost the tip mark
+    open_loop: int = 0         #: steps no camera measured (open loop, or older files)
+    repeated: int = 0          #: measured steps repeating the step before (one camera frame)
+    moving: int = 0            #: measured steps skipped: the pressures moved in the window
+    link_down: int = 0         #: measured steps skipped: the back-end's link was down
+    from_setpoints: int = 0    #: used steps without transducer readings (set-points used)
+    dwell_steps: np.ndarray = None  #: (rows,) steps averaged into each row
+
+    def counts(self) -> dict[str, int]:
+        """What happened to the session's steps, by name (for reports)."""
+        return {"session": self.session_id, "steps": self.steps, "measured": self.measured,
+                "used": self.used, "dwells": len(self), "tracking_lost": self.tracking_lost,
+                "open_loop": self.open_loop, "repeated": self.repeated,
+                "moving": self.moving, "link_down": self.link_down,
+                "from_setpoints": self.from_setpoints}
+
+    @property
+    def used(self) -> int:
+        """Steps averaged into the rows."""
+        return int(np.sum(self.dwell_steps)) if self.dwell_steps is not None else len(self)
+
+    def describe(self) -> str:
+        """The counts in words."""
+        return (f"{self.used} of {self.steps} steps used, in {len(self)} dwell(s): "
+                + self._skips())
+
+    def _skips(self) -> str:
+        return (f"{self.measured} measured, {self.tracking_lost} with tracking lost, "
+                f"{self.open_loop} open loop; skipped of the measured: {self.repeated} "
+                f"repeating a frame, {self.moving} while the pressures moved, "
+                f"{self.link_down} with the link down")
+
+
+def _steady(time_s: np.ndarray, pressures: np.ndarray, candidates: np.ndarray,
+            window_s: float, tolerance_pa: float) -> np.ndarray:
+    """Which candidate steps saw no pressure move more than ``tolerance_pa`` in the
+    ``window_s`` before them (the camera's frame is older than the step it is recorded in)."""
+    start = np.searchsorted(time_s, time_s - window_s, side="left")
+    ok = np.zeros(len(time_s), dtype=bool)
+    for k in np.flatnonzero(candidates):
+        window = pressures[start[k]:k + 1]
+        ok[k] = bool(np.all(np.abs(window - pressures[k]) <= tolerance_pa))
+    return ok
+
+
+def _dwells(time_s: np.ndarray, pressures: np.ndarray, use: np.ndarray, gap_s: float,
+            tolerance_pa: float) -> list[np.ndarray]:
+    """Indices of the used steps, grouped into runs at one pressure (:func:`load_session`)."""
+    groups: list[list[int]] = []
+    for k in np.flatnonzero(use):
+        if groups:
+            first, last = groups[-1][0], groups[-1][-1]
+            if (time_s[k] - time_s[last] <= gap_s + 1e-9
+                    and np.all(np.abs(pressures[k] - pressures[first]) <= tolerance_pa)):
+                groups[-1].append(int(k))
+                continue
+        groups.append([int(k)])
+    return [np.array(g) for g in groups]
+
+
+def load_session(path: str | Path, session: int | None = None, *,
+                 steady_kpa: float = 5.0, steady_s: float = 0.1) -> SessionTable:
+    """The measured tips of a closed-loop session at its dwells, to fit the design to.
+
+    A step is used when the camera measured its tip (schema version 2,
+    :mod:`softcath.store.schema`) and is skipped, counted, otherwise: tracking
+    lost, open loop (no measurement), a measurement repeating the step before
+    (the loop runs faster than the camera: one frame is counted once), the
+    back-end's link down, or pressures that moved more than ``steady_kpa`` in
+    the ``steady_s`` before the step (the frame was exposed up to a frame or two
+    before the step, so a tip on the move does not belong to the step's
+    pressures). The pressures are the transducers' readings where recorded,
+    else the set-points; readings a fraction of a kPa above the session design's
+    maximum (the pressure controller's overshoot) are taken at the maximum.
+
+    The used steps are grouped into *dwells*: runs of steps no more than
+    ``steady_s`` apart whose pressures stay within ``steady_kpa`` of the run's
+    first; each dwell gives one row, its steps' mean pressures and mean tip.
+    The frames of one held pose are not independent measurements (the
+    tracker's error at a pose repeats from frame to frame), so the fit's
+    noise estimate and intervals come from the scatter between dwells.
+
+    Raises InputError for an older recording without measured tips, or a session
+    with fewer than :data:`MIN_SESSION_DWELLS` dwells (naming the counts).
+    """
+    from ..store.reader import Recording
+    from ..store.schema import columns_of
+
+    where = str(path)
+    if not (math.isfinite(steady_kpa) and steady_kpa > 0):
+        raise InputError(f"steady_kpa = {steady_kpa} kPa must be a positive number")
+    if not (math.isfinite(steady_s) and 0 <= steady_s <= 10):
+        raise InputError(f"steady_s = {steady_s} s is out of range; allowed [0, 10] s")
+    with Recording(path) as rec:
+        if "camera_tracking" not in columns_of(rec.version):
+            raise InputError(
+                f"{where}: a recording of schema version {rec.version} holds no measured "
+                "tips (its tip_*_mm columns are the model's own forward kinematics, not "
+                "measurements); give the measured tips with --tips FILE, or record a "
+                "closed-loop session (teleop --closed-loop --record)")
+        info = rec.session(session)
+        steps = rec.steps(info.id, backbone=False)
+    n = len(steps)
+    seen = steps.camera_tracking == 1
+    seen &= np.all(np.isfinite(steps.measured_tip_m), axis=1)
+    if not seen.any():
+        raise InputError(
+            f"{where}, session {info.id}: none of its {n} steps holds a measured tip (open "
+            "loop, or tracking lost); its tip_*_mm columns are the model's own forward "
+            "kinematics, not measurements: give the measured tips with --tips FILE, or "
+            "record a closed-loop session (teleop --closed-loop --record)")
+    lost = int(np.sum(steps.camera_tracking == 0))
+    xy = steps.measured_tip_m
+    repeat = np.zeros(n, dtype=bool)
+    if n > 1:
+        repeat[1:] = seen[1:] & seen[:-1] & np.all(xy[1:] == xy[:-1], axis=1)
+    readings = np.all(np.isfinite(steps.measured_pa), axis=1)
+    pressures = np.where(readings[:, None], steps.measured_pa, steps.setpoints_pa)
+    pressures = np.clip(np.nan_to_num(pressures, nan=0.0), 0.0, None)
+    if info.design is not None:
+        top = info.design.max_pressure
+        over = (pressures > top) & (pressures <= top + KPA)
+        pressures = np.where(over, top, pressures)
+    link = steps.link_ok
+    candidates = seen & ~repeat & link
+    steady = _steady(steps.time_s, pressures, candidates, steady_s, steady_kpa * KPA)
+    use = candidates & steady
+    groups = _dwells(steps.time_s, pressures, use, steady_s, steady_kpa * KPA)
+    mean_p = np.array([pressures[g].mean(axis=0) for g in groups]).reshape(-1, 3)
+    tip = np.full((len(groups), 3), np.nan)
+    if groups:
+        tip[:, :2] = [xy[g].mean(axis=0) for g in groups]
+    table = SessionTable(
+        f"{where} (session {info.id})", mean_p, tip, session_id=info.id, steps=n,
+        measured=int(seen.sum()), tracking_lost=lost,
+        open_loop=int(np.sum(steps.camera_tracking < 0)), repeated=int(repeat.sum()),
+        moving=int(np.sum(candidates & ~steady)), link_down=int(np.sum(seen & ~repeat & ~link)),
+        from_setpoints=int(np.sum(use & ~readings)),
+        dwell_steps=np.array([len(g) for g in groups], dtype=int))
+    if len(table) < MIN_SESSION_DWELLS:
+        raise InputError(
+            f"{where}, session {info.id}: {table.used} usable measured step(s) in "
+            f"{len(table)} dwell(s) (of {n} steps: {table._skips()}); calibrating on a "
+            f"session needs the tip held still at {MIN_SESSION_DWELLS} places at least: "
+            "record a closed-loop session that holds the tip at several places (teleop "
+            "--closed-loop --record, servo --tour N --record), or loosen --steady-kpa")
+    return table
+
+
 def load_recording(path: str | Path, tips: str | Path | None, *,
                    session: int | None = None, max_gap_s: float = 0.05) -> TipTable:
     """Measured pressures from a recording, joined by time with measured tips.
@@ -403,7 +574,8 @@ def load_recording(path: str | Path, tips: str | Path | None, *,
             f"{where}: a recording's tip_x_mm/tip_y_mm/tip_z_mm columns are the model's own "
             "forward kinematics at the measured pressures, not measurements; give the "
             "measured tips with --tips FILE (JSON with time_s and tip_mm, or CSV "
-            "time_s,tip_x_mm,tip_y_mm[,tip_z_mm])")
+            "time_s,tip_x_mm,tip_y_mm[,tip_z_mm]), or fit a closed-loop session's own "
+            "measured tips (load_session)")
     times, tip_m = _load_tip_times(tips)
     try:
         with Recording(path) as rec:
@@ -455,8 +627,13 @@ def example_path(name: str) -> Path:
 
 
 def load_data(path: str | Path, *, tips: str | Path | None = None,
-              session: int | None = None) -> Dataset:
+              session: int | None = None, steady_kpa: float = 5.0,
+              steady_s: float = 0.1) -> Dataset:
     """Read a data file by its extension: ``.csv``, ``.json``, a recording (``.sqlite``).
+
+    A recording with ``tips`` takes its measured pressures at the tips' times
+    (:func:`load_recording`); without, its session's own measured tips
+    (:func:`load_session`, with ``steady_kpa`` and ``steady_s``).
 
     ``.toml`` files are stated figures (:mod:`.figures`). A name of
     :data:`EXAMPLES` (``paper-figures``, ``bench-synthetic``) that is not a file
@@ -469,6 +646,8 @@ def load_data(path: str | Path, *, tips: str | Path | None = None,
     if not p.exists():
         raise InputError(f"data file {str(p)!r} does not exist")
     if suffix in (".sqlite", ".sqlite3", ".db"):
+        if tips is None:
+            return load_session(p, session, steady_kpa=steady_kpa, steady_s=steady_s)
         return load_recording(p, tips, session=session)
     if tips is not None:
         raise InputError("--tips joins measured tips with a recording (.sqlite/.db); "

@@ -10,6 +10,7 @@ import math
 import sys
 
 from ..errors import InputError
+from ..units import MS
 from ._common import (
     Output,
     add_command,
@@ -30,8 +31,9 @@ def register(sub) -> None:
     p.add_argument("--data", metavar="FILE", action="append", required=True,
                    help="measurements: CSV (pressure_kpa,contraction_mm[,force_n][,length_mm] "
                         "or pressure_r_kpa,pressure_g_kpa,pressure_b_kpa,tip_x_mm,tip_y_mm"
-                        "[,tip_z_mm]), JSON tips with pressures_kpa, a teleop recording "
-                        "(.sqlite) with --tips, or stated figures (.toml); the shipped "
+                        "[,tip_z_mm]), JSON tips with pressures_kpa, a recording (.db, "
+                        ".sqlite): its closed-loop session's measured tips, or with --tips "
+                        "the tips measured apart, or stated figures (.toml); the shipped "
                         "examples by name: paper-figures, bench-synthetic; repeat for "
                         "several files")
     p.add_argument("--tips", metavar="FILE", default=None,
@@ -39,6 +41,12 @@ def register(sub) -> None:
                         "recording's measured pressures")
     p.add_argument("--session", type=int, default=None,
                    help="session of the recording (default: the latest)")
+    p.add_argument("--steady-kpa", type=float, default=5.0,
+                   help="a recorded step's measured tip is fitted when no pressure moved more "
+                        "than this in the --steady-ms before it (default 5 kPa)")
+    p.add_argument("--steady-ms", type=float, default=100.0,
+                   help="the window of --steady-kpa, ms (default 100: the camera's frame is "
+                        "a frame or two older than the step)")
     p.add_argument("--fit", metavar="NAMES", default=None,
                    help="comma-separated parameters: E, E_nyl, gap, kappa, mu, phi, theta0, a, "
                         "EI, angle_R, angle_G, angle_B (default: what the data can identify: "
@@ -101,12 +109,14 @@ def _default_fit(datasets, design, model) -> str:
 
     Bench data: the bladder modulus and the gap; the frustum growth kappa only
     when rows carry a load and the law has it (the section 3.1 model). Tips: a
-    and EI. Stated figures: E, a and EI when some figure involves the
-    end-effector, else E and the gap.
+    and EI; a closed-loop session whose dwells use every muscle also the three
+    muscle angles (held at several places across the workspace, it sees each
+    muscle's direction). Stated figures: E, a and EI when some figure involves
+    the end-effector, else E and the gap.
     """
     import numpy as np
 
-    from ..calibrate import MuscleTable
+    from ..calibrate import MuscleTable, SessionTable
 
     law = design.muscle.law if model is None else model
     kinds = {d.kind for d in datasets}
@@ -121,6 +131,10 @@ def _default_fit(datasets, design, model) -> str:
             names.append("kappa")
     if "tips" in kinds:
         names += ["a", "EI"]
+        sessions = [d for d in datasets if isinstance(d, SessionTable)]
+        if sessions and all(np.sum(np.vstack([d.pressures for d in sessions])[:, k] > 0) >= 2
+                            for k in range(3)):
+            names += ["angle_R", "angle_G", "angle_B"]
     return ",".join(names)
 
 
@@ -149,7 +163,9 @@ def _calibrate(args) -> Output:
         raise InputError(f"--max-evaluations must be >= 1, got {args.max_evaluations}")
     if args.tips and len(args.data) != 1:
         raise InputError("--tips goes with exactly one --data recording")
-    datasets = [load_data(path, tips=args.tips, session=args.session) for path in args.data]
+    datasets = [load_data(path, tips=args.tips, session=args.session,
+                          steady_kpa=args.steady_kpa, steady_s=args.steady_ms * MS)
+                for path in args.data]
     fit = args.fit if args.fit is not None else _default_fit(datasets, design, args.model)
     bounds = args.bounds or ("physical" if any(d.kind == "figures" for d in datasets)
                              else "fit")
@@ -178,6 +194,9 @@ def _calibrate(args) -> Output:
         "warnings": list(res.warnings),
         "elapsed_s": res.elapsed_s,
     }
+    sessions = [d for d in datasets if hasattr(d, "counts")]
+    if sessions:
+        data["sessions"] = [d.counts() for d in sessions]
     if args.out:
         write_calibrated_design(res, args.out, list(args.data))
         data["out"] = args.out
@@ -199,6 +218,8 @@ def _calibrate(args) -> Output:
     for b, a in zip(res.before, res.after, strict=True):
         lines.append(f"{b.source[-40:]:<40} {b.rows:>5} {b.rms_mm:>11.4g} {a.rms_mm:>10.4g} "
                      f"{a.max_mm:>10.4g}  {a.unit}")
+    for d in sessions:
+        lines.append(f"{d.source[-40:]:<40} {d.describe()}")
     lines.append("")
     lines.append(format_table([
         ("model", res.model),

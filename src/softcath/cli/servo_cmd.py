@@ -42,6 +42,10 @@ def add_device_args(p) -> None:
                    "(default 1)")
     p.add_argument("--correction", choices=["none", "rls"], default="none",
                    help="online model correction (default none)")
+    p.add_argument("--record", metavar="FILE.db", default=None,
+                   help="record the closed-loop run as a session (transducer readings, "
+                        "set-points, the camera's measured tips), as teleop --record does: "
+                        "softcath calibrate --data FILE.db fits the design to it")
 
 
 def _devices(args, design):
@@ -79,8 +83,14 @@ def register(sub) -> None:
     p = add_command(sub, "servo", _servo,
                     "closed-loop tip control: step a simulated mismatched device to a target, "
                     "seen by its camera; compares with open loop")
-    p.add_argument("--target-mm", nargs=2, type=float, required=True, metavar=("X", "Y"),
-                   help="front-view target, mm")
+    p.add_argument("--target-mm", nargs=2, type=float, default=None, metavar=("X", "Y"),
+                   help="front-view target, mm (or --tour)")
+    p.add_argument("--tour", type=int, default=None, metavar="N",
+                   help="instead of one target: lead the tip to N seeded targets across the "
+                        "workspace in turn, --hold-s at each (a session to calibrate on, "
+                        "with --record)")
+    p.add_argument("--hold-s", type=float, default=0.5,
+                   help="with --tour: time at each target, s (default 0.5)")
     add_device_args(p)
     p.add_argument("--duration-s", type=float, default=1.5,
                    help="simulated time after the step, s (default 1.5)")
@@ -96,6 +106,10 @@ def _servo(args) -> Output:
     from ..sim.closed_loop import servo_step
 
     design = load_design_arg(args)
+    if (args.tour is None) == (args.target_mm is None):
+        raise InputError("give one of --target-mm X Y (a step) or --tour N (N targets in turn)")
+    if args.tour is not None:
+        return _tour(args, design)
     target = np.array(args.target_mm, float)
     if not np.all(np.isfinite(target)):
         raise InputError(f"--target-mm must be two finite numbers of mm, got {args.target_mm}")
@@ -110,11 +124,13 @@ def _servo(args) -> Output:
                              f"{a:g} {b:g}")
         hide = (a * MS, b * MS)
     _, info, make = _devices(args, design)
+    recorder = _recorder(args, design, info, "servo")
     with make() as dev:
         res = servo_step(design, dev, target * MM, settings=_settings(args),
                          duration_s=0.1 + args.duration_s, hide=hide)
     data = res.summary()
     data["device"] = info
+    record_text = _record(recorder, design, res.record, data)
     data["modes"] = sorted(set(res.record.mode))
     rows = [
         ("target (mm)", f"{target[0]:.3f}, {target[1]:.3f}"
@@ -133,7 +149,7 @@ def _servo(args) -> Output:
     ]
     if "hold" in data["modes"] or "open_loop_fallback" in data["modes"]:
         rows.append(("tracking lost", "pressures held, open loop while the mark was hidden"))
-    text = format_table(rows)
+    text = format_table(rows) + record_text
     if args.plot:
         from ..sim.plot import plot_step
 
@@ -151,6 +167,7 @@ def closed_loop_trace(args, design, targets, shape: str) -> Output:
     if not (math.isfinite(speed) and 0 < speed <= 100):
         raise InputError(f"--speed-mm-s = {speed} mm/s is out of range; allowed (0, 100]")
     _, info, make = _devices(args, design)
+    recorder = _recorder(args, design, info, f"trace {shape} --closed-loop")
     if not args.json:
         sys.stderr.write(f"following the {shape} at {speed:g} mm/s, closed loop then open "
                          "loop...\n")
@@ -158,6 +175,7 @@ def closed_loop_trace(args, design, targets, shape: str) -> Output:
                      closed=shape == "circle", settings=_settings(args))
     data = res.summary()
     data["device"] = info
+    record_text = _record(recorder, design, res.closed, data)
     text = format_table([
         ("path", f"{shape}, {speed:g} mm/s, {data['frames']} frames"),
         ("closed-loop RMS error (mm)", f"{data['rms_error_mm']:.3f} "
@@ -165,11 +183,85 @@ def closed_loop_trace(args, design, targets, shape: str) -> Output:
         ("open-loop RMS error (mm)", f"{data['open_loop_rms_error_mm']:.3f} "
                                      f"(largest {data['open_loop_max_error_mm']:.3f})"),
         ("tracking lost (frames)", data["tracking_lost_frames"]),
-    ])
+    ]) + record_text
     if args.plot:
         from ..sim.plot import plot_path
 
         plot_path(res, args.plot)
         data["plot"] = args.plot
         text += f"\nplot written to {args.plot}"
+    return Output(data, text)
+
+
+def _recorder(args, design, info, what: str):
+    """The session ``--record`` writes to, opened before the run (a bad path fails first)."""
+    if not getattr(args, "record", None):
+        return None
+    import json
+
+    from ..store import Recorder
+
+    return Recorder(args.record, backend=f"simulated device ({info['pneumatics']}, "
+                    f"{info['camera']})", rate_hz=info["fps"], design=design,
+                    note=f"softcath {what} on a simulated device: "
+                    + json.dumps(info, sort_keys=True), backbone=False)
+
+
+def _record(recorder, design, record, data: dict) -> str:
+    """Write the run's frames as the session's steps; the text line saying so."""
+    if recorder is None:
+        return ""
+    from ..sim.session import session_steps
+
+    try:
+        for step in session_steps(record, design):
+            recorder.record(step)
+    finally:
+        recorder.close()
+    stats = recorder.stats()
+    data["record"] = {"path": stats["path"], "session_id": stats["session_id"],
+                      "rows_written": stats["rows_written"],
+                      "rows_dropped": stats["rows_dropped"]}
+    return (f"\nrecorded {stats['rows_written']} steps as session {stats['session_id']} of "
+            f"{stats['path']}" + (f" ({stats['rows_dropped']} lost: {stats['error']})"
+                                  if stats["rows_dropped"] else ""))
+
+
+def _tour(args, design) -> Output:
+    """``softcath servo --tour N``: N seeded targets in turn (a session to calibrate on)."""
+    import numpy as np
+
+    from ..inverse import get_solver
+    from ..sim.closed_loop import seeded_targets
+    from ..sim.session import target_tour
+
+    if not (isinstance(args.tour, int) and 1 <= args.tour <= 200):
+        raise InputError(f"--tour = {args.tour} targets is out of range; allowed 1 to 200")
+    if not (math.isfinite(args.hold_s) and 0.1 <= args.hold_s <= 60):
+        raise InputError(f"--hold-s = {args.hold_s} s is out of range; allowed [0.1, 60] s")
+    targets = seeded_targets(get_solver(design).workspace, args.tour, seed=args.seed)
+    _, info, make = _devices(args, design)
+    recorder = _recorder(args, design, info, f"servo --tour {args.tour}")
+    if not args.json:
+        sys.stderr.write(f"leading the tip to {args.tour} targets, {args.hold_s:g} s each...\n")
+    with make() as dev:
+        rec = target_tour(design, dev, targets, hold_s=args.hold_s, settings=_settings(args))
+    # the tip's distance from its target at the end of each hold
+    ends = np.minimum(np.searchsorted(rec.time_s, (np.arange(args.tour) + 1) * args.hold_s,
+                                      side="left") - 1, len(rec.time_s) - 1)
+    err = rec.error_m[ends]
+    data = {"targets_mm": (targets / MM).round(4).tolist(), "hold_s": args.hold_s,
+            "frames": int(len(rec.time_s)), "tracking_lost_frames": rec.lost_frames,
+            "end_of_hold_error_mm": (err / MM).round(4).tolist(),
+            "median_end_of_hold_error_mm": round(float(np.median(err) / MM), 4),
+            "device": info}
+    record_text = _record(recorder, design, rec, data)
+    text = format_table([
+        ("targets", f"{args.tour}, {args.hold_s:g} s each, {data['frames']} frames"),
+        ("error at the end of each hold (mm)", f"median {data['median_end_of_hold_error_mm']:.3f}"
+                                               f", largest {float(err.max() / MM):.3f}"),
+        ("tracking lost (frames)", data["tracking_lost_frames"]),
+        ("device", f"{info.get('mismatch_pct', 'file')} % mismatch, seed {args.seed}, "
+                   f"{info['camera']}, {info['pneumatics']}, {info['fps']:g} fps"),
+    ]) + record_text
     return Output(data, text)

@@ -53,6 +53,7 @@ class LoopRecord:
     flags: list
     track_ms: np.ndarray       #: wall time of the tracker per frame
     control_ms: np.ndarray     #: wall time of the measurement-to-set-point step per frame
+    measured_pa: np.ndarray | None = None  #: (n, 3) the transducers' readings at the frame
 
     @property
     def error_m(self) -> np.ndarray:
@@ -78,12 +79,13 @@ def run_loop(device: SimulatedDevice, controller: ServoController,
     stereo = device.camera_kind == "stereo"
     trackers = [TipTracker(cam, device.scene.marker_radius) for cam in device.cameras]
     rows = {k: [] for k in ("t", "target", "tip", "meas", "m3", "set", "mode", "flags",
-                            "trk", "ctl")}
+                            "trk", "ctl", "mpa")}
     t0 = device.time_s
     for k in range(n + 1):
         t = t0 + k * period
         device.advance_to(t)
         frame = device.capture()
+        rows["mpa"].append(device.measured_pa)
         c0 = time.perf_counter()
         meas = None
         meas3 = np.full(3, np.nan)
@@ -118,7 +120,8 @@ def run_loop(device: SimulatedDevice, controller: ServoController,
         rows["ctl"].append(ctl)
     return LoopRecord(np.array(rows["t"]), np.array(rows["target"]), np.array(rows["tip"]),
                       np.array(rows["meas"]), np.array(rows["m3"]), np.array(rows["set"]),
-                      rows["mode"], rows["flags"], np.array(rows["trk"]), np.array(rows["ctl"]))
+                      rows["mode"], rows["flags"], np.array(rows["trk"]), np.array(rows["ctl"]),
+                      np.array(rows["mpa"]))
 
 
 # ------------------------------------------------------------------ a step

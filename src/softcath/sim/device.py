@@ -225,6 +225,11 @@ class SimulatedDevice:
         """The muscles' true line pressures now (Pa; ground truth)."""
         return self._pneu.true_pa()
 
+    @property
+    def measured_pa(self) -> np.ndarray:
+        """What the pressure back-end's transducers read now (Pa): what a recording holds."""
+        return np.asarray(self._pneu.backend.read().measured_pa, float)
+
     def pose(self, pressures_pa=None) -> tuple[np.ndarray, np.ndarray]:
         """Tip (3,) and backbone (n, 3), m, at ``pressures_pa`` (default: now)."""
         p = self.pressures_pa if pressures_pa is None else np.asarray(pressures_pa, float)
