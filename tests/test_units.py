@@ -34,7 +34,9 @@ EDGES = [
         "errors.py", "bench.py", "calibrate/data.py", "calibrate/figures.py",
         "hardware/hil.py", "hardware/doctor.py", "hardware/flash.py", "hardware/bench.py",
         "inverse/accuracy.py", "mpam/bench.py", "sweep/bench.py", "sweep/output.py",
-        "vision/camera.py")),
+        "vision/camera.py", "calibrate/plot.py", "mpam/plot.py", "inverse/trajectory.py",
+        "sweep/runner.py", "vision/render.py", "hardware/backend.py", "hardware/linked.py",
+        "control/stick.py")),
 ]
 
 #: A power of ten that converts: a bare ``1e3`` / ``1e-6`` / ``1000`` next to a

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..plotting import pyplot, save_figure
+from ..units import KPA, MM
 from .data import MuscleTable, TipTable
 from .fit import CalibrationResult, resolve_model
 
@@ -25,12 +26,12 @@ def _muscle_panel(ax, table: MuscleTable, result: CalibrationResult, model) -> N
         c = colours[g]
         sel = (lengths == L) & (np.round(table.force, 6) == f)
         lm = np.nan if L < 0 else L
-        label = (f"{(result.design.muscle.length if L < 0 else L) * 1e3:g} mm, {f:g} N")
-        ax.plot(table.pressure[sel] / 1e3, table.contraction[sel] * 1e3, "x", color=c,
+        label = (f"{(result.design.muscle.length if L < 0 else L) / MM:g} mm, {f:g} N")
+        ax.plot(table.pressure[sel] / KPA, table.contraction[sel] / MM, "x", color=c,
                 label=f"measured ({label})")
         for design, style in ((result.start_design, ":"), (result.design, "-")):
             muscle = _muscle_for(design, lm)
-            ax.plot(p_line / 1e3, np.asarray(model.contraction(muscle, p_line, f)) * 1e3,
+            ax.plot(p_line / KPA, np.asarray(model.contraction(muscle, p_line, f)) / MM,
                     style, color=c, lw=1)
     ax.plot([], [], "k:", lw=1, label="model before")
     ax.plot([], [], "k-", lw=1, label="model after")
@@ -45,14 +46,14 @@ def _tip_panel(ax, table: TipTable, result: CalibrationResult, model) -> None:
 
     before, _ = _tip_prediction(result.start_design, model, table.pressures)
     after, _ = _tip_prediction(result.design, model, table.pressures)
-    m = table.tip * 1e3
+    m = table.tip / MM
     ax.plot(m[:, 0], m[:, 1], "kx", label="measured")
-    ax.plot(before[:, 0] * 1e3, before[:, 1] * 1e3, "o", mfc="none", color="0.6",
+    ax.plot(before[:, 0] / MM, before[:, 1] / MM, "o", mfc="none", color="0.6",
             label="model before")
-    ax.plot(after[:, 0] * 1e3, after[:, 1] * 1e3, "o", mfc="none", color="tab:red",
+    ax.plot(after[:, 0] / MM, after[:, 1] / MM, "o", mfc="none", color="tab:red",
             label="model after")
     for k in range(len(m)):
-        ax.plot([m[k, 0], after[k, 0] * 1e3], [m[k, 1], after[k, 1] * 1e3], "-",
+        ax.plot([m[k, 0], after[k, 0] / MM], [m[k, 1], after[k, 1] / MM], "-",
                 color="tab:red", lw=0.5)
     ax.set_aspect("equal")
     ax.set_xlabel("x (mm)")

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..units import MM
 
 __all__ = ["STICK_FULL_SCALE", "StickMapping", "check_stick"]
 
@@ -62,7 +63,7 @@ class StickMapping:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.scale_m) and self.scale_m > 0):
-            raise InputError(f"stick scale = {self.scale_m * 1e3} mm per unit must be > 0")
+            raise InputError(f"stick scale = {self.scale_m / MM} mm per unit must be > 0")
         if not (math.isfinite(self.dead_zone) and 0 <= self.dead_zone < STICK_FULL_SCALE):
             raise InputError(f"dead zone = {self.dead_zone} stick units is out of range; "
                              f"allowed [0, {STICK_FULL_SCALE}) units")

@@ -22,6 +22,7 @@ import numpy as np
 from ..design import EndEffectorDesign
 from ..errors import InputError
 from ..registry import Registry
+from ..units import KPA
 
 __all__ = ["BackendState", "PressureBackend", "Opener", "open_backend", "register_backend",
            "backend_names", "clamp_setpoints"]
@@ -49,7 +50,7 @@ def clamp_setpoints(design: EndEffectorDesign, pressures_pa) -> np.ndarray:
     if p.shape != (3,):
         raise InputError(f"need 3 set-points (R, G, B) in kPa, got shape {p.shape}")
     if not np.all(np.isfinite(p)):
-        raise InputError(f"set-points must be finite numbers of kPa, got {(p / 1e3).tolist()}")
+        raise InputError(f"set-points must be finite numbers of kPa, got {(p / KPA).tolist()}")
     return np.clip(p, 0.0, design.max_pressure)
 
 

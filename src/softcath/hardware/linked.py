@@ -38,6 +38,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import BackendError, InputError
+from ..units import MS
 from . import protocol as P
 from .backend import BackendState, PressureBackend, clamp_setpoints
 from .serial_link import DEFAULT_BAUD, SerialLink
@@ -222,7 +223,7 @@ class LinkedBackend(PressureBackend):
             return BackendState(time_s=0.0, setpoints_pa=np.full(3, np.nan),
                                 measured_pa=np.full(3, np.nan), link_ok=False, faults=pending)
         faults = tuple(f for f in t.flags if f in FAULT_FLAGS) + t.faults + pending
-        return BackendState(time_s=t.tick_ms / 1e3, setpoints_pa=t.setpoints_pa.copy(),
+        return BackendState(time_s=t.tick_ms * MS, setpoints_pa=t.setpoints_pa.copy(),
                             measured_pa=t.measured_pa.copy(), link_ok=self.link_ok,
                             estop="estop" in t.flags, faults=faults)
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..units import KPA
 
 __all__ = [
     "PROTO_VERSION", "MAX_FRAME", "MAX_PAYLOAD", "MAX_ENCODED",
@@ -293,10 +294,10 @@ def pa_to_dkpa(pressure_pa) -> np.ndarray:
     """Pa to the wire's 0.1 kPa, rounded; refuses what a u16 cannot carry."""
     p = np.asarray(pressure_pa, dtype=float)
     if not np.all(np.isfinite(p)):
-        raise ProtocolError(f"pressure must be finite kPa, got {(p / 1e3).tolist()}")
+        raise ProtocolError(f"pressure must be finite kPa, got {(p / KPA).tolist()}")
     q = np.rint(p / DKPA)
     if np.any(q < 0) or np.any(q > 0xFFFF):
-        raise ProtocolError(f"pressure {(p / 1e3).tolist()} kPa is outside the wire's "
+        raise ProtocolError(f"pressure {(p / KPA).tolist()} kPa is outside the wire's "
                             f"range [0, {0xFFFF / 10:g}] kPa")
     return q.astype(np.int64)
 
@@ -378,8 +379,8 @@ def encode_config(telemetry_period_ms: int, trip_pa: float | None = None) -> byt
                             "number in [0, 255] ms (0: off)")
     if trip_pa is None:
         return bytes((telemetry_period_ms,))
-    if not (math.isfinite(trip_pa) and 1e3 <= trip_pa <= 900e3):
-        raise ProtocolError(f"over-pressure trip = {trip_pa / 1e3:g} kPa must be in "
+    if not (math.isfinite(trip_pa) and 1 * KPA <= trip_pa <= 900 * KPA):
+        raise ProtocolError(f"over-pressure trip = {trip_pa / KPA:g} kPa must be in "
                             "[1, 900] kPa")
     return struct.pack("<BH", telemetry_period_ms, round(trip_pa / 100.0))
 

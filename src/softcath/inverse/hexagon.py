@@ -32,6 +32,7 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES
 from ..errors import InputError, check_finite
+from ..units import MM
 
 __all__ = [
     "SECTOR_PAIRS",
@@ -106,7 +107,7 @@ class ProjectedWorkspace:
             raise InputError("a projected workspace needs 3 reaches and 3 directions (R, G, B)")
         for name, a in zip(MUSCLE_NAMES, reach, strict=True):
             if not a > 0:
-                raise InputError(f"reach A_{name} = {a * 1e3:.6g} mm must be > 0 mm")
+                raise InputError(f"reach A_{name} = {a / MM:.6g} mm must be > 0 mm")
         spans = [_wrap(alpha[j] - alpha[i]) for i, j in SECTOR_PAIRS]
         if not (all(s < 0 for s in spans) or all(s > 0 for s in spans)) or \
                 abs(abs(sum(spans)) - 2 * math.pi) > 1e-9 or \

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES, EndEffectorDesign
 from ..errors import ConvergenceError, InputError
+from ..units import KPA
 from . import cache as _cache
 from .forward import tips_and_convergence
 
@@ -212,7 +213,7 @@ def _assemble(design: EndEffectorDesign, arrays: dict[str, np.ndarray], key: str
         if not conv[i, -1]:
             raise ConvergenceError(
                 f"forward kinematics did not converge for muscle {MUSCLE_NAMES[i]} alone at "
-                f"the maximum pressure ({design.max_pressure / 1e3:.6g} kPa)")
+                f"the maximum pressure ({design.max_pressure / KPA:.6g} kPa)")
         end = xy[i, -1]
         alpha[i] = math.atan2(end[1], end[0])
         e = np.array([math.cos(alpha[i]), math.sin(alpha[i])])

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import InputError, check_finite
 from ..plotting import legend_below, pyplot, save_figure
+from ..units import KPA, MM
 from .accuracy import angle_between
 from .hexagon import ProjectedWorkspace
 from .solve import IKResult, IKSolver
@@ -80,7 +81,7 @@ def circle_targets(center_m, radius_m: float, points: int = 72) -> np.ndarray:
     c = check_finite("circle centre", center_m, "m").reshape(2)
     r = float(check_finite("circle radius", radius_m, "m"))
     if r <= 0:
-        raise InputError(f"circle radius = {r * 1e3:.6g} mm must be > 0 mm")
+        raise InputError(f"circle radius = {r / MM:.6g} mm must be > 0 mm")
     ang = np.linspace(0.0, 2 * math.pi, n, endpoint=False)
     return c + r * np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
@@ -125,12 +126,12 @@ def plot_trace(tr: Trace, ws: ProjectedWorkspace, path: str, title: str = "") ->
 
     res = tr.result
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.8))
-    hexagon = np.vstack([ws.vertices_m, ws.vertices_m[:1]]) * 1e3
+    hexagon = np.vstack([ws.vertices_m, ws.vertices_m[:1]]) / MM
     ax.plot(hexagon[:, 0], hexagon[:, 1], "k-", lw=1, label="hexagon (Fig. 21)")
     for e, a, c in zip(ws.units, ws.reach_m, ("tab:red", "tab:green", "tab:blue"), strict=True):
-        ax.plot([0, e[0] * a * 1e3], [0, e[1] * a * 1e3], color=c, lw=1)
-    t = res.target_m * 1e3
-    tip = res.predicted_tip_m[:, :2] * 1e3
+        ax.plot([0, e[0] * a / MM], [0, e[1] * a / MM], color=c, lw=1)
+    t = res.target_m / MM
+    tip = res.predicted_tip_m[:, :2] / MM
     ax.plot(t[:, 0], t[:, 1], "kx", ms=5, label="target")
     ax.plot(tip[:, 0], tip[:, 1], "o", mfc="none", color="tab:purple", ms=5,
             label=f"forward kinematics ({res.method})")
@@ -141,11 +142,11 @@ def plot_trace(tr: Trace, ws: ProjectedWorkspace, path: str, title: str = "") ->
     ax.set_title(title or f"{tr.shape}, {res.method} method")
     idx = np.arange(len(t))
     for m, c in enumerate(("tab:red", "tab:green", "tab:blue")):
-        bx.plot(idx, res.pressures_pa[:, m] / 1e3, ".-", color=c, label="RGB"[m])
+        bx.plot(idx, res.pressures_pa[:, m] / KPA, ".-", color=c, label="RGB"[m])
     bx.set_xlabel("point along the path")
     bx.set_ylabel("pressure (kPa)")
-    bx.set_title(f"worst step {tr.worst_step_pa / 1e3:.0f} kPa "
-                 f"(without switching: {tr.smooth_step_pa / 1e3:.0f} kPa)")
+    bx.set_title(f"worst step {tr.worst_step_pa / KPA:.0f} kPa "
+                 f"(without switching: {tr.smooth_step_pa / KPA:.0f} kPa)")
     bx.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import InputError
+from ..units import KPA
 
 __all__ = ["check_pressures", "has_tip_load", "PaperSettings"]
 
@@ -32,8 +33,8 @@ def check_pressures(design: EndEffectorDesign, pressures_pa) -> np.ndarray:
         raise InputError("pressure must be a finite number of kPa, got NaN or infinity")
     if np.any(p < 0) or np.any(p > hi):
         bad = p[(p < 0) | (p > hi)].flat[0]
-        raise InputError(f"pressure = {bad / 1e3:.6g} kPa is out of range; allowed "
-                         f"[0, {hi / 1e3:.6g}] kPa")
+        raise InputError(f"pressure = {bad / KPA:.6g} kPa is out of range; allowed "
+                         f"[0, {hi / KPA:.6g}] kPa")
     return p
 
 

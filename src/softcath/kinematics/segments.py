@@ -51,6 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, check_choice
+from ..units import MM
 
 __all__ = [
     "SEGMENT_METHODS",
@@ -91,9 +92,9 @@ def _check_lengths(n: int, l0: float, a: float) -> None:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise InputError(f"segments must be a whole number >= 1, got {n!r}")
     if not (math.isfinite(l0) and l0 > 0):
-        raise InputError(f"backbone length = {l0 * 1e3:.6g} mm must be > 0")
+        raise InputError(f"backbone length = {l0 / MM:.6g} mm must be > 0")
     if not (math.isfinite(a) and a > 0):
-        raise InputError(f"muscle offset = {a * 1e3:.6g} mm must be > 0")
+        raise InputError(f"muscle offset = {a / MM:.6g} mm must be > 0")
 
 
 def _check_muscle_length(la) -> np.ndarray:
@@ -102,7 +103,7 @@ def _check_muscle_length(la) -> np.ndarray:
         raise InputError("muscle length must be a finite number of mm")
     if np.any(arr <= 0):
         bad = float(np.min(arr))
-        raise InputError(f"muscle length = {bad * 1e3:.6g} mm must be > 0 "
+        raise InputError(f"muscle length = {bad / MM:.6g} mm must be > 0 "
                          "(contraction larger than the backbone)")
     return arr
 

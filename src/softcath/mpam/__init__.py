@@ -20,7 +20,8 @@ muscle shortens.
 
 >>> from softcath import PAPER_PROTOTYPE
 >>> from softcath.mpam import get_model
->>> get_model("ideal").contraction(PAPER_PROTOTYPE.muscle, 689.4e3)  # doctest: +SKIP
+>>> from softcath.units import KPA
+>>> get_model("ideal").contraction(PAPER_PROTOTYPE.muscle, 689.4 * KPA)  # doctest: +SKIP
 
 For inner loops, :func:`fast_contraction` returns a callable built once per
 muscle (closed form or a bicubic table, see :mod:`.fast`).
@@ -35,6 +36,7 @@ from functools import lru_cache
 
 from ..design import MuscleGeometry
 from ..errors import InputError, check_range
+from ..units import KPA
 from ._base import (
     PHASES,
     BaseMuscleModel,
@@ -83,7 +85,7 @@ register_model("braid-energy", BraidEnergyModel)
 
 #: Pressure range a fast table covers unless told otherwise: the paper's
 #: transducer range, 1034 kPa (section 2), above the 827 kPa working maximum.
-TABLE_PRESSURE_MAX = 1034e3
+TABLE_PRESSURE_MAX = 1034 * KPA
 #: Load range a fast table covers unless told otherwise (N); the paper's
 #: muscle-beam loads stay below 2 N (Table 1).
 TABLE_FORCE_MAX = 5.0
@@ -108,7 +110,7 @@ def fast_contraction(muscle: MuscleGeometry, model: str = DEFAULT_MODEL, *,
         raise InputError(f"muscle must be a MuscleGeometry, got {type(muscle).__name__}")
     m = get_model(model)
     pmax = float(check_range("table pressure_max", pressure_max_pa, "kPa", 0.0, None,
-                             low_open=True, scale=1e-3))
+                             low_open=True, scale=1 / KPA))
     fmax = float(check_range("table force_max", force_max_n, "N", 0.0, None, low_open=True))
     scalar = m.scalar_contraction(muscle)
     if scalar is not None:

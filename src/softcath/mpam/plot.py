@@ -13,6 +13,7 @@ import numpy as np
 from ..design import MuscleGeometry
 from ..paper import condition, paper
 from ..plotting import pyplot, save_figure
+from ..units import MM
 
 __all__ = ["plot_curves", "plot_stiffness", "paper_points"]
 
@@ -40,7 +41,7 @@ def plot_curves(muscle: MuscleGeometry, path, pressures_kpa: np.ndarray,
     if loaded_mm is not None:
         ax.plot(pressures_kpa, loaded_mm, "-", color="C3", lw=1.0, alpha=0.6,
                 label="improved, 1.69 N load")
-    length_mm = muscle.length * 1e3
+    length_mm = muscle.length / MM
     if abs(length_mm - 45.0) < 1e-9:
         for p, c, label in paper_points():
             ax.plot([p], [c], "ks" if "free" in label else "k^", ms=6, label=f"paper: {label}")
@@ -75,7 +76,7 @@ def plot_stiffness(muscle: MuscleGeometry, path, pressure_kpa: float, force_n: n
         ax.plot([0.0, top / k], [0.0, top], "k", ls=ls, lw=1.0, label=label)
     ax.set_xlabel("axial displacement from the free contracted length (mm)")
     ax.set_ylabel("axial force (N)")
-    ax.set_title(f"MPAM {muscle.length * 1e3:g} mm at {pressure_kpa:g} kPa (Fig. 8)")
+    ax.set_title(f"MPAM {muscle.length / MM:g} mm at {pressure_kpa:g} kPa (Fig. 8)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

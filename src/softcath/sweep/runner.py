@@ -23,6 +23,7 @@ from typing import TextIO
 import numpy as np
 
 from ..errors import BackendError, InputError, check_choice
+from ..units import KPA
 from .evaluate import CURVE_COLUMNS, FIGURES, evaluate_chunk
 from .space import DesignSpace
 
@@ -159,7 +160,7 @@ def _common_pressures(space: DesignSpace, pressures: int | np.ndarray) -> np.nda
             raise InputError("a sweep needs at least 2 pressures")
     for d in space.designs:
         if not np.all(np.isfinite(grid)) or np.any(grid < 0) or np.any(grid > d.max_pressure):
-            raise InputError(f"sweep pressures must lie in [0, {d.max_pressure / 1e3:.6g}] kPa "
+            raise InputError(f"sweep pressures must lie in [0, {d.max_pressure / KPA:.6g}] kPa "
                              "(the design's max_pressure)")
     return grid
 

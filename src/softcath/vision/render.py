@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..units import MM
 from .camera import Camera, StereoRig
 
 __all__ = [
@@ -54,8 +55,8 @@ class Scene:
     directional lamp.
     """
 
-    tube_radius: float = 4.0e-3
-    marker_radius: float = 4.8e-3
+    tube_radius: float = 4.0 * MM
+    marker_radius: float = 4.8 * MM
     tube_color: tuple[float, float, float] = (0.90, 0.90, 0.87)
     marker_color: tuple[float, float, float] = (0.85, 0.07, 0.06)
     background: tuple[float, float, float] = (0.10, 0.10, 0.11)
@@ -73,7 +74,7 @@ class Scene:
         for name in ("tube_radius", "marker_radius"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
-                raise InputError(f"{name} must be a positive number of mm, got {v * 1e3:g}")
+                raise InputError(f"{name} must be a positive number of mm, got {v / MM:g}")
         if np.linalg.norm(self.light_dir) == 0:
             raise InputError("light_dir must not be the zero vector")
 
