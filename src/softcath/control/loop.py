@@ -61,6 +61,7 @@ from ..errors import BackendError, InputError, check_choice, is_finite_number
 from ..hardware.backend import PressureBackend
 from ..inverse.hexagon import SECTOR_NAMES
 from ..inverse.solve import METHODS, IKSolver, get_solver
+from ..units import MS
 from .pose_worker import PoseProcess
 from .stick import StickMapping, check_stick
 
@@ -604,8 +605,8 @@ class ControlLoop:
     def stats(self) -> LoopStats:
         """Counts and timing percentiles of the scheduled ticks so far."""
         n = min(self._n_timed, _TIMING_SAMPLES)
-        jit = self._jitter[:n] * 1e3
-        comp = self._compute[:n] * 1e3
+        jit = self._jitter[:n] / MS
+        comp = self._compute[:n] / MS
 
         def pct(a, q):
             return float(np.percentile(a, q)) if a.size else 0.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..plotting import pyplot, save_figure
+from ..units import KPA, MM, MS
 
 __all__ = ["plot_step", "plot_path"]
 
@@ -14,21 +15,21 @@ def plot_step(res, path: str) -> None:
     plt = pyplot()
     rec = res.record
     fig, ax = plt.subplots(1, 3, figsize=(13, 4))
-    ax[0].plot(rec.tip_m[:, 0] * 1e3, rec.tip_m[:, 1] * 1e3, "-", label="tip (true)")
-    ax[0].plot(rec.measured_m[:, 0] * 1e3, rec.measured_m[:, 1] * 1e3, ".", ms=3,
+    ax[0].plot(rec.tip_m[:, 0] / MM, rec.tip_m[:, 1] / MM, "-", label="tip (true)")
+    ax[0].plot(rec.measured_m[:, 0] / MM, rec.measured_m[:, 1] / MM, ".", ms=3,
                label="tip (camera)")
-    ax[0].plot(*(res.target_m * 1e3), "k+", ms=12, label="target")
-    ax[0].plot(*(res.open_loop_tip_m[:2] * 1e3), "rx", ms=9, label="open loop")
+    ax[0].plot(*(res.target_m / MM), "k+", ms=12, label="target")
+    ax[0].plot(*(res.open_loop_tip_m[:2] / MM), "rx", ms=9, label="open loop")
     ax[0].set(xlabel="x (mm)", ylabel="y (mm)", title="front view", aspect="equal")
     ax[0].legend(fontsize=8)
-    ax[1].plot(rec.time_s * 1e3, rec.error_m * 1e3)
-    ax[1].axhline(res.open_loop_error_m * 1e3, color="r", ls="--", label="open loop")
-    ax[1].axvline(res.step_start_s * 1e3, color="k", lw=0.5)
+    ax[1].plot(rec.time_s / MS, rec.error_m / MM)
+    ax[1].axhline(res.open_loop_error_m / MM, color="r", ls="--", label="open loop")
+    ax[1].axvline(res.step_start_s / MS, color="k", lw=0.5)
     ax[1].set(xlabel="time (ms)", ylabel="tip to target (mm)", yscale="log",
               title="error (front view)")
     ax[1].legend(fontsize=8)
     for k, c in enumerate("rgb"):
-        ax[2].plot(rec.time_s * 1e3, rec.setpoints_pa[:, k] / 1e3, color=c, label="RGB"[k])
+        ax[2].plot(rec.time_s / MS, rec.setpoints_pa[:, k] / KPA, color=c, label="RGB"[k])
     ax[2].set(xlabel="time (ms)", ylabel="set-point (kPa)", title="pressures")
     ax[2].legend(fontsize=8)
     fig.tight_layout()
@@ -41,20 +42,20 @@ def plot_path(res, path: str) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
     m = res.moving
     c, o = res.closed, res.open
-    ax[0].plot(c.target_m[m, 0] * 1e3, c.target_m[m, 1] * 1e3, "k--", lw=1, label="target")
-    ax[0].plot(o.tip_m[m, 0] * 1e3, o.tip_m[m, 1] * 1e3, "r-", lw=1.2,
-               label=f"open loop (RMS {res.open_loop_rms_error_m * 1e3:.2f} mm)")
-    ax[0].plot(c.tip_m[m, 0] * 1e3, c.tip_m[m, 1] * 1e3, "b-", lw=1.2,
-               label=f"closed loop (RMS {res.rms_error_m * 1e3:.2f} mm)")
+    ax[0].plot(c.target_m[m, 0] / MM, c.target_m[m, 1] / MM, "k--", lw=1, label="target")
+    ax[0].plot(o.tip_m[m, 0] / MM, o.tip_m[m, 1] / MM, "r-", lw=1.2,
+               label=f"open loop (RMS {res.open_loop_rms_error_m / MM:.2f} mm)")
+    ax[0].plot(c.tip_m[m, 0] / MM, c.tip_m[m, 1] / MM, "b-", lw=1.2,
+               label=f"closed loop (RMS {res.rms_error_m / MM:.2f} mm)")
     ax[0].set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal",
-              title=f"{res.shape} at {res.speed_m_s * 1e3:g} mm/s (front view)")
+              title=f"{res.shape} at {res.speed_m_s / MM:g} mm/s (front view)")
     ax[0].legend(fontsize=8)
     t = c.time_s[m] - c.time_s[m][0]
-    ax[1].plot(t, o.error_m[m] * 1e3, "r-", label="open loop")
-    ax[1].plot(t, c.error_m[m] * 1e3, "b-", label="closed loop")
+    ax[1].plot(t, o.error_m[m] / MM, "r-", label="open loop")
+    ax[1].plot(t, c.error_m[m] / MM, "b-", label="closed loop")
     ax[1].set(xlabel="time (s)", ylabel="tip to target (mm)", yscale="log",
               title="error along the path")
-    ax[1].set_ylim(max(1e-3, float(np.nanmin(c.error_m[m]) * 1e3) * 0.5), None)
+    ax[1].set_ylim(max(1e-3, float(np.nanmin(c.error_m[m]) / MM) * 0.5), None)
     ax[1].legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)
