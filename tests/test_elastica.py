@@ -6,6 +6,11 @@ held to PyElastica's Cosserat rod relaxed to rest under damping
 muscle, two muscles and a tip force, with PyElastica's guided tendons pulling
 with the tensions softcath's solve found (for a length-dependent law a
 prescribed tension equal to the equilibrium's gives the same equilibrium).
+The cases are ``support.elastica.CASES`` on the prototype's design (the
+braid-energy law, a = 3.45 mm, EA = 38.3 N): R at 689.4 kPa, R 413 + G
+689.4 kPa, and 0.05 N across the catheter tip of the unpressurised rod (whose
+bend stretches the passive muscles: their bladders' small tensions are
+prescribed too).
 
 Reference values and where they come from:
 
@@ -32,24 +37,15 @@ import pytest
 
 from softcath import PAPER_PROTOTYPE
 from softcath.kinematics import solve_rod
-from softcath.units import KPA
 from support.extras import need
 
 need("test", "elastica")
 
-from support.elastica import extrapolate, halving_ratio, relax  # noqa: E402
+from support.elastica import CASES, extrapolate, halving_ratio, relax  # noqa: E402
 
 D = PAPER_PROTOTYPE
 TOP = np.array([0.0, 0.0, D.backbone_length])           # the un-actuated guided tip
 CATHETER_TOP = TOP + [0.0, 0.0, D.tip_link_length]      # and catheter tip
-
-CASES = {
-    # name: pressures (Pa, R G B), tip force on the catheter tip (N, base frame)
-    "one muscle": ((689.4 * KPA, 0.0, 0.0), (0.0, 0.0, 0.0)),      # Table 1's pressure
-    "two muscles": ((413.0 * KPA, 689.4 * KPA, 0.0), (0.0, 0.0, 0.0)),  # Fig. 18
-    "tip force": ((0.0, 0.0, 0.0), (0.0, 0.05, 0.0)),               # section 4: 0.1 N scale
-}
-
 
 def arc_tip(design, tensions, shortened=True):
     """Guided tip of the closed-form arc for tendon tensions (3,) (module docstring).
@@ -99,7 +95,7 @@ def _error(tip, ref):
 
 def test_one_muscle_converges_to_the_rod_at_second_order(ours, runs):
     ref = ours["one muscle"].tip
-    tips = [runs("one muscle", n).tip for n in (10, 20, 40)]
+    tips = [runs("one muscle", n).tip_m for n in (10, 20, 40)]
     errors = [_error(t, ref) for t in tips]
     assert errors[-1] < 0.01                     # the target
     assert errors[0] > errors[1] > errors[2]
@@ -114,7 +110,7 @@ def test_one_muscle_is_the_guided_arc(ours, runs):
     tau = ours["one muscle"].forces
     arc = arc_tip(D, tau)
     assert _error(ours["one muscle"].tip, arc) < 1e-6
-    elastica = extrapolate(runs("one muscle", 20).tip, runs("one muscle", 40).tip)
+    elastica = extrapolate(runs("one muscle", 20).tip_m, runs("one muscle", 40).tip_m)
     assert _error(elastica, arc) < 1e-3
     # The shortening is part of it: the arc of the unshortened length is further off.
     unshortened = arc_tip(D, tau, shortened=False)
@@ -124,7 +120,7 @@ def test_one_muscle_is_the_guided_arc(ours, runs):
 def test_two_muscles_match(ours, runs):
     ref = ours["two muscles"].tip
     assert np.count_nonzero(ours["two muscles"].forces > 0.1) == 2
-    tips = [runs("two muscles", n).tip for n in (20, 40)]
+    tips = [runs("two muscles", n).tip_m for n in (20, 40)]
     assert _error(tips[1], ref) < 0.01
     assert _error(tips[1], ref) < _error(tips[0], ref)
     assert _error(extrapolate(*tips), ref) < 1e-3
@@ -134,10 +130,10 @@ def test_two_muscles_match(ours, runs):
 def test_tip_force_matches(ours, runs):
     pose = ours["tip force"]
     tips = [runs("tip force", n) for n in (10, 20)]
-    assert _error(tips[1].tip, pose.tip) < 0.01
-    assert _error(extrapolate(tips[0].tip, tips[1].tip), pose.tip) < 1e-3
+    assert _error(tips[1].tip_m, pose.tip) < 0.01
+    assert _error(extrapolate(tips[0].tip_m, tips[1].tip_m), pose.tip) < 1e-3
     # The catheter tip (the rigid link's end, where the force acts) as well.
-    cat = extrapolate(tips[0].catheter_tip, tips[1].catheter_tip)
+    cat = extrapolate(tips[0].catheter_tip_m, tips[1].catheter_tip_m)
     assert float(np.linalg.norm(cat - pose.catheter_tip)
                  / np.linalg.norm(pose.catheter_tip - CATHETER_TOP)) < 1e-3
 
@@ -147,7 +143,7 @@ def test_pyelastica_own_clamp_is_first_order(ours, runs):
     each end: its error halves (not quarters) per halving, which is why a rod of 30
     elements comes to rest several per cent short of the deflection."""
     ref = ours["tip force"].tip
-    e10, e20 = (_error(runs("tip force", n, clamp="node").tip, ref) for n in (10, 20))
-    m20 = _error(runs("tip force", 20).tip, ref)
+    e10, e20 = (_error(runs("tip force", n, clamp="node").tip_m, ref) for n in (10, 20))
+    m20 = _error(runs("tip force", 20).tip_m, ref)
     assert 1.6 < e10 / e20 < 2.4
     assert e20 > 10 * m20

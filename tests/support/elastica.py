@@ -11,13 +11,14 @@ the same for the comparison to mean anything:
   force is ``Q^T S sigma / e`` and its couple ``B kappa / e^3`` (``e`` the
   dilatation, ``sigma`` and ``kappa`` per reference length). softcath's rod is
   linear in the same strains (``n_3 = EA eps``, ``m = EI u``). With the
-  muscles' 2-5 N on EA = 38 N the backbone shortens by several per cent, so
-  the two laws differ by ``e^3`` (10-15 %) in bending. :class:`LinearLaw`
-  gives PyElastica's rod softcath's law by setting ``S = S_0 e`` and
+  muscles' 1-1.5 N on EA = 38 N the backbone shortens by 2.6-3.9 %, so the
+  two laws differ by ``e^3`` (8-13 %) in bending. :class:`LinearLaw` gives
+  PyElastica's rod softcath's law by setting ``S = S_0 e`` and
   ``B = B_0 e^3`` from the current dilatations every step (a lag of one step;
   at rest the law is exact). Shear, which softcath's rod neglects, is made
-  stiff (``shear_rigidity``, 1000 N by default; its effect is measured in the
-  tests).
+  stiff (``shear_rigidity``, 1000 N by default): at rest the tendons pull
+  along the tangent and carry no shear, and a tip force F adds ``F L / GA``,
+  0.002 mm for 0.05 N (0.03 % of its deflection).
 * **The clamp.** PyElastica clamps a node and the first element's director,
   and bends at the nodes between elements (each spring standing for one
   element length). Clamped at its first node the rod has bending springs
@@ -79,7 +80,16 @@ from elastica import (
 from softcath.design import EndEffectorDesign
 
 __all__ = ["ElasticaRest", "relax", "GuidedTendons", "LinearLaw", "TipLoad", "extrapolate",
-           "halving_ratio"]
+           "halving_ratio", "CASES", "study"]
+
+#: The compared loads: name -> pressures (Pa, R G B), force on the catheter tip (N, base
+#: frame). Table 1's pressure; Fig. 18's pair; a lateral tip force of the size of
+#: section 4's "0.1 N at the tip gives about 15 mm".
+CASES = {
+    "one muscle": ((689.4e3, 0.0, 0.0), (0.0, 0.0, 0.0)),
+    "two muscles": ((413e3, 689.4e3, 0.0), (0.0, 0.0, 0.0)),
+    "tip force": ((0.0, 0.0, 0.0), (0.0, 0.05, 0.0)),
+}
 
 #: Mass per unit length (kg/m): arbitrary, the rest state does not depend on it.
 _LINE_DENSITY = 1.0
@@ -263,26 +273,27 @@ class LinearLaw(NoForces):
 class ElasticaRest:
     """PyElastica's rod at rest."""
 
-    tip: np.ndarray           #: (3,) m, end of the guided part
-    catheter_tip: np.ndarray  #: (3,) m, end of the rigid link
-    elements: int             #: over the guided length
+    tip_m: np.ndarray            #: (3,) end of the guided part
+    catheter_tip_m: np.ndarray   #: (3,) end of the rigid link
+    elements: int                #: over the guided length
     clamp: str
     steps: int
-    simulated_s: float        #: simulated time
-    tip_speed: float          #: m/s at the end
-    last_tip_motion: float    #: m, over the last time constant
+    simulated_s: float           #: simulated time
+    tip_speed_m_per_s: float     #: fastest node at the end
+    last_tip_motion_m: float     #: over the last time constant
     at_rest: bool
 
 
 def relax(design: EndEffectorDesign, *, tensions=(0.0, 0.0, 0.0), tip_force_n=(0.0, 0.0, 0.0),
           elements: int = 40, clamp: str = "matched", shear_rigidity: float = 1000.0,
           rest_tolerance: float = 1e-7, max_time_constants: float = 200.0,
-          cfl: float = 0.4) -> ElasticaRest:
+          cfl: float = 0.4, linear_law: bool = True) -> ElasticaRest:
     """Relax PyElastica's rod under prescribed tendon tensions (N, R G B) and a tip force.
 
     ``rest_tolerance`` (m): at rest when the guided tip moves less than this over
     one time constant of the first bending mode; at most ``max_time_constants``
-    of them are simulated.
+    of them are simulated. ``linear_law=False`` keeps PyElastica's own
+    (incompressible) law, for the study of what the law changes.
     """
     lay, z0 = _layout(design, elements, clamp)
     dl = lay.element_length
@@ -320,7 +331,8 @@ def relax(design: EndEffectorDesign, *, tensions=(0.0, 0.0, 0.0), tip_force_n=(0
     sim.append(rod)
     sim.constrain(rod).using(OneEndFixedBC, constrained_position_idx=(0,),
                              constrained_director_idx=(0,))
-    sim.add_forcing_to(rod).using(LinearLaw, shear0=shear0, bend0=bend0)
+    if linear_law:
+        sim.add_forcing_to(rod).using(LinearLaw, shear0=shear0, bend0=bend0)
     if np.any(np.asarray(tensions)):
         ang = np.asarray(design.muscle_angles)
         offsets = design.muscle_offset * np.stack([np.cos(ang), np.sin(ang), np.zeros(3)])
@@ -351,9 +363,9 @@ def relax(design: EndEffectorDesign, *, tensions=(0.0, 0.0, 0.0), tip_force_n=(0
             break
     tip, d3 = _guided_tip(rod, lay)
     speed = float(np.max(np.linalg.norm(rod.velocity_collection, axis=0)))
-    return ElasticaRest(tip=tip.copy(), catheter_tip=tip + design.tip_link_length * d3,
+    return ElasticaRest(tip_m=tip.copy(), catheter_tip_m=tip + design.tip_link_length * d3,
                         elements=elements, clamp=clamp, steps=steps, simulated_s=float(time),
-                        tip_speed=speed, last_tip_motion=motion, at_rest=at_rest)
+                        tip_speed_m_per_s=speed, last_tip_motion_m=motion, at_rest=at_rest)
 
 
 def extrapolate(coarse: np.ndarray, fine: np.ndarray, order: int = 2) -> np.ndarray:
@@ -364,3 +376,69 @@ def extrapolate(coarse: np.ndarray, fine: np.ndarray, order: int = 2) -> np.ndar
 def halving_ratio(t1: np.ndarray, t2: np.ndarray, t3: np.ndarray) -> float:
     """``|t1 - t2| / |t2 - t3|`` for results at n, 2n, 4n elements (2^order)."""
     return float(np.linalg.norm(t1 - t2) / np.linalg.norm(t2 - t3))
+
+
+def study(design: EndEffectorDesign | None = None, elements=(10, 20, 40, 80), out=print) -> dict:
+    """The agreement and convergence tables of docs/kinematics.md, as markdown through ``out``.
+
+    Run from ``tests/``: ``PYTHONPATH=../src python -m support.elastica`` (minutes).
+    """
+    import time
+
+    from softcath import PAPER_PROTOTYPE
+    from softcath.kinematics import solve_rod
+
+    design = PAPER_PROTOTYPE if design is None else design
+    top = np.array([0.0, 0.0, design.backbone_length])
+    rows = {}
+    for name, (p, f) in CASES.items():
+        ours = solve_rod(design, np.array(p), tip_force_n=np.array(f) if any(f) else None)
+        defl = float(np.linalg.norm(ours.tip - top))
+        row = {"ours_mm": defl * 1e3, "forces_n": [float(t) for t in ours.forces]}
+        for clamp in ("matched", "node"):
+            for law in (True, False):
+                if not law and clamp == "node":
+                    continue
+                ns = elements if law else elements[-2:-1]
+                tips = []
+                for n in ns:
+                    t0 = time.process_time()
+                    r = relax(design, tensions=ours.forces, tip_force_n=f, elements=n,
+                              clamp=clamp, linear_law=law)
+                    tips.append(r.tip_m)
+                    err = float(np.linalg.norm(r.tip_m - ours.tip)) / defl
+                    key = f"{clamp}{'' if law else '-own-law'}"
+                    row.setdefault(key, []).append(
+                        {"elements": n, "deflection_mm": float(np.linalg.norm(r.tip_m - top)) * 1e3,
+                         "error_pct": 100 * err, "at_rest": r.at_rest, "steps": r.steps,
+                         "cpu_s": time.process_time() - t0})
+                    out(f"  {name} {key} n={n}: {row[key][-1]}")
+                if law and len(tips) >= 2:
+                    order = 2 if clamp == "matched" else 1
+                    ext = extrapolate(tips[-2], tips[-1], order)
+                    row[f"{clamp}-extrapolated"] = {
+                        "deflection_mm": float(np.linalg.norm(ext - top)) * 1e3,
+                        "error_pct": 100 * float(np.linalg.norm(ext - ours.tip)) / defl}
+        rows[name] = row
+    out("\n| case | softcath (mm) | PyElastica, " + f"{elements[-1]} el. (mm) | difference "
+        "| extrapolated (mm) | difference |\n|---|---|---|---|---|---|")
+    for name, row in rows.items():
+        last, ext = row["matched"][-1], row["matched-extrapolated"]
+        out(f"| {name} | {row['ours_mm']:.3f} | {last['deflection_mm']:.3f} | "
+            f"{last['error_pct']:.3f} % | {ext['deflection_mm']:.3f} | {ext['error_pct']:.4f} % |")
+    out("\n| elements | " + " | ".join(f"{n}: matched / node clamp" for n in CASES) + " |")
+    out("|---|" + "---|" * len(CASES))
+    for i, n in enumerate(elements):
+        cells = [f"{rows[c]['matched'][i]['error_pct']:.3f} % / "
+                 f"{rows[c]['node'][i]['error_pct']:.2f} %" for c in CASES]
+        out(f"| {n} | " + " | ".join(cells) + " |")
+    return rows
+
+
+if __name__ == "__main__":
+    import json
+    import sys
+
+    result = study()
+    if "--json" in sys.argv:
+        print(json.dumps(result, indent=1))
