@@ -22,6 +22,7 @@ from softcath import PAPER_PROTOTYPE
 from softcath.bench import machine_info
 from softcath.sweep import build_designs, parse_random, run_sweep
 from softcath.sweep.bench import RANGES
+from softcath.units import MS
 
 
 def run(designs: int = 1000, pressures: int = 100, workers: int | None = None,
@@ -50,7 +51,7 @@ def run(designs: int = 1000, pressures: int = 100, workers: int | None = None,
         "sweep_designs_per_s": designs / wall,
         "sweep_cpu_s": cpu,
         "sweep_wall_on_free_cores_s": cpu / workers,
-        "sweep_one_core_ms_per_design": per_design * 1e3,
+        "sweep_one_core_ms_per_design": per_design / MS,
         "sweep_not_converged": int((~res.table["converged"]).sum()),
         "sweep_failed": int(sum(1 for e in res.table["error"] if e)),
     }

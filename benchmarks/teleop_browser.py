@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _teleop_server import TeleopProcess  # noqa: E402
 
 from softcath.bench import machine_info  # noqa: E402
+from softcath.units import MS  # noqa: E402
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
@@ -41,9 +42,9 @@ def clock_offset_ms(page) -> tuple[float, float]:
     """(page clock - Python clock, half the bracket) in ms, best of 20 brackets."""
     best = None
     for _ in range(20):
-        t0 = time.time() * 1e3
+        t0 = time.time() / MS
         b = page.evaluate("() => performance.timeOrigin + performance.now()")
-        t1 = time.time() * 1e3
+        t1 = time.time() / MS
         if best is None or t1 - t0 < best[1] * 2:
             best = (b - (t0 + t1) / 2, (t1 - t0) / 2)
     return best

@@ -4,9 +4,11 @@ Each constant is one unit in SI (``MM = 1e-3`` m): into SI multiply, out of SI
 divide. No other module defines its own ``MM`` or ``KPA`` (once, the examples'
 ``MM`` was 1e3 while the library's was 1e-3, and two commands kept a private
 ``_MM = 1e3``). The modules listed in ``EDGES`` (every command, the web app, the
-recordings, the report, the design file, the examples) convert only through
-softcath.units: no bare 1e3 / 1e-3 / 1e6 / 1000 factor, no value written with
-its unit folded in (``689.4e3`` Pa, ``40e-3`` m), no ``math.pi / 180``.
+recordings, the report, the design file, the examples, the benchmarks, and the
+library modules that read people's files or write their plots, tables and
+messages) convert only through softcath.units: no bare 1e3 / 1e-3 / 1e6 / 1000
+factor, no value written with its unit folded in (``689.4e3`` Pa, ``40e-3`` m),
+no ``math.pi / 180``.
 Tolerances (``tol = 1e-3``) and model-internal constants stay as they are.
 """
 
@@ -26,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Edge modules that speak people's units and convert through softcath.units only.
 EDGES = [
     *sorted((ROOT / "examples").glob("*.py")),
+    *sorted((ROOT / "benchmarks").glob("*.py")),
     ROOT / "src/softcath/design.py",
     *(f for package in ("cli", "app", "store", "report")
       for f in sorted((ROOT / "src/softcath" / package).glob("*.py"))),
