@@ -93,3 +93,36 @@ def test_servo_command_reports_the_figures():
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1
     bad = _cli("servo", "--target-mm", "6", "4", "--mismatch", "80", "--pneumatics", "lag")
     assert bad.returncode == 2 and "mismatch" in bad.stderr
+
+
+def _pair_switches(rec, last_s):
+    """Frames in the last ``last_s`` on which the set of muscles sent a pressure changed."""
+    on = rec.setpoints_pa > 0
+    late = rec.time_s[1:] >= rec.time_s[-1] - last_s
+    return int(np.sum(np.any(on[1:] != on[:-1], axis=1) & late))
+
+
+# A target 9 deg from muscle R's ray (-52.5 deg, section 4) on the seeded 15 % device of the
+# benchmark (seed 0, whose muscles begin to pull near 100 kPa against the model's 142 kPa):
+# the inverse kinematics' pair switch there is where the loop chattered.
+_NEAR_RAY_M = np.array([3.14e-3, -5.80e-3])
+
+
+def test_a_step_near_a_ray_does_not_overshoot_on_a_mismatched_device():
+    m = draw_mismatch(PAPER_SCHEME, 15, seed=0)
+    with SimulatedDevice(m.design, pneumatics="lag", seed=10) as dev:
+        res = servo_step(PAPER_SCHEME, dev, _NEAR_RAY_M, duration_s=1.2)
+    assert res.overshoot_m <= 1e-3  # the issue's target: no overshoot beyond 1 mm
+    assert res.closed_loop_error_m <= 0.3e-3
+    assert _pair_switches(res.record, 0.5) == 0
+
+
+def test_no_pair_chatter_near_a_ray_with_the_firmware_in_simavr():
+    m = draw_mismatch(PAPER_SCHEME, 15, seed=0)
+    with SimulatedDevice(m.design, pneumatics="plant", seed=10) as dev:
+        res = servo_step(PAPER_SCHEME, dev, _NEAR_RAY_M, duration_s=1.2)
+    # the muscle pair in use stays put once the tip is there (before: a switch every few
+    # frames, 1.3 mm either side of the ray, for as long as the target was held)
+    assert _pair_switches(res.record, 0.6) == 0
+    assert res.overshoot_m <= 1e-3
+    assert res.closed_loop_error_m <= 0.3e-3

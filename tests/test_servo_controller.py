@@ -90,7 +90,11 @@ def test_converges_when_the_pneumatics_are_faster_or_slower_than_assumed(solver,
 
 
 def test_pressures_stay_within_bounds_and_unreachable_target_does_not_wind_up(solver):
-    ctl = ServoController(PAPER_SCHEME, solver=solver)
+    # the integral's anti-windup, without the onset correction: this stand-in falls short by
+    # a gain, which the onset's one pressure shift reads as a shift at its limit (the
+    # estimate's own standstill at the boundary is tested below)
+    plain = ServoSettings(correction="none")
+    ctl = ServoController(PAPER_SCHEME, plain, solver=solver)
     weak = _device(ctl, 0.6 * np.eye(2))  # the device reaches only 60 % of the model's reach
     far = np.array([0.0, -25e-3])          # beyond even the model's workspace
     ctl.set_target(far)
@@ -115,7 +119,7 @@ def test_pressures_stay_within_bounds_and_unreachable_target_does_not_wind_up(so
     near = np.array([3e-3, -2e-3])
     ctl.set_target(near)
     after = _run(ctl, weak, 90, t0=600 * DT)
-    fresh = ServoController(PAPER_SCHEME, solver=solver)
+    fresh = ServoController(PAPER_SCHEME, plain, solver=solver)
     fresh.set_target(near)
     ref = _run(fresh, _device(fresh, 0.6 * np.eye(2)), 90)
 
@@ -155,13 +159,16 @@ def test_lost_tracking_holds_then_follows_open_loop_then_recovers(solver):
     assert all(c.mode == "hold" and "tracking_lost" in c.flags for c in lost[3:])
     for c in lost:
         assert np.allclose(c.pressures_pa, safe, atol=1.0)
-    # the target moves while the tip is not seen: open loop on the feed-forward alone
+    # the target moves while the tip is not seen: open loop on the feed-forward alone (the
+    # model's pressures less the onset shift learned while the tip was seen)
     new = np.array([-4e-3, 6e-3])
     ctl.set_target(new)
+    shift = ctl.onset_shift_pa
     fall = _run(ctl, dev, 40, t0=100 * DT, measure=False)
     assert fall[-1].mode == "open_loop_fallback"
+    assert ctl.onset_shift_pa == shift  # nothing seen, nothing learned
     ff = solver.solve(new, "model", predict="none").pressures_pa
-    assert np.allclose(fall[-1].pressures_pa, ff, atol=1.0)
+    assert np.allclose(fall[-1].pressures_pa, np.where(ff > 0, ff - shift, 0.0), atol=1.0)
     # seen again: closed loop, and the error goes away
     back = _run(ctl, dev, 120, t0=140 * DT)
     assert back[-1].mode == "closed_loop"

@@ -40,8 +40,9 @@ def add_device_args(p) -> None:
                    help="image noise, sigma in 8-bit levels (default 5)")
     p.add_argument("--blur-px", type=float, default=1.0, help="image blur, sigma in px "
                    "(default 1)")
-    p.add_argument("--correction", choices=["none", "rls"], default="none",
-                   help="online model correction (default none)")
+    p.add_argument("--correction", choices=["onset", "none", "rls"], default="onset",
+                   help="online model correction: onset, the muscles' pressure shift; "
+                        "rls, an affine map of the tip (default onset)")
     p.add_argument("--record", metavar="FILE.db", default=None,
                    help="record the closed-loop run as a session (transducer readings, "
                         "set-points, the camera's measured tips), as teleop --record does: "
@@ -74,9 +75,9 @@ def _devices(args, design):
 
 
 def _settings(args):
-    from ..control.servo import ServoSettings
+    from ..sim.closed_loop import servo_settings
 
-    return ServoSettings(correction=args.correction)
+    return servo_settings(args.pneumatics, correction=args.correction)
 
 
 def register(sub) -> None:

@@ -42,7 +42,31 @@ is one:
   the target moves meanwhile it follows it open loop on the feed-forward
   alone (``"open_loop_fallback"``). Both are flagged ``tracking_lost``. The
   integral is kept and used again when the tip is seen again.
-* **Online model correction** (``correction="rls"``, optional): recursive
+* **The muscles' onset** (``correction="onset"``, the default): the model's
+  MPAM curve is flat up to its first working pressure (142 kPa) and steep
+  just above it, and that low end is where a device differs most - its
+  initial gap (eq. 3-4) sets the pressure at which its muscles begin to
+  pull, 100-260 kPa on 15 % devices against the model's 142 kPa. There the
+  two sides of a muscle's ray do not meet: the inverse kinematics switches
+  the neighbouring muscle from its first working pressure to off and the
+  other from off to its first working pressure, which the model sees as no
+  motion and such a device as a jump of a millimetre or more, so the loop
+  chatters between the two pairs; and a step from rest overshoots while the
+  device's curve runs ahead of the model's. The controller estimates one
+  pressure shift ``s`` (the device's muscles at ``p`` bend the backbone as
+  the model's do at ``p + s``; started at 0, the design) from every
+  measurement: the measured tip is inverted for the shift that explains it
+  at the set-points of its exposure (through the assumed lag), and fused with
+  the estimate as a Kalman filter would, with the measurement's spread
+  ``onset_noise_mm`` over the corrected curve's slope, a prior of
+  ``onset_prior_kpa`` and ``onset_drift_kpa`` of freedom a measurement (one
+  shift is not the whole difference of two MPAM curves). The set-points are
+  the inverse kinematics' pressures less ``s`` (so a muscle may be sent
+  less than the model's first working pressure: the device's begins lower),
+  and the predictor uses the corrected model. The first motion of a step
+  already gives it; it needs the pneumatics' lag ``lag_s`` to be right
+  (the lag it assumes otherwise reads as a shift).
+* **Online affine correction** (``correction="rls"``, optional): recursive
   least squares (forgetting factor ``rls_forgetting``) of an affine map from
   the model's front-view tip to the measured one, ``y = M y_model + c``,
   started at the identity (the design), refitted on every measurement. The
@@ -57,6 +81,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -69,7 +94,7 @@ __all__ = ["ServoSettings", "ServoCommand", "ServoController", "SERVO_MODES", "C
 #: What the controller is doing (:attr:`ServoCommand.mode`).
 SERVO_MODES = ("closed_loop", "open_loop", "hold", "open_loop_fallback")
 #: Online model corrections.
-CORRECTIONS = ("none", "rls")
+CORRECTIONS = ("none", "rls", "onset")
 
 
 @dataclass(frozen=True)
@@ -100,10 +125,23 @@ class ServoSettings:
     predictor: bool = True
     #: the pneumatics' time constant the predictor assumes, s (docs/hardware.md: ~50 ms)
     lag_s: float = 0.05
-    #: "none" or "rls" (module docstring)
-    correction: str = "none"
+    #: "none", "rls" or "onset" (module docstring)
+    correction: str = "onset"
     #: RLS forgetting factor per measurement
     rls_forgetting: float = 0.995
+    #: onset correction: the prior spread of the muscles' pressure shift, kPa (a 15 %
+    #: device's MPAM curve sits 60-120 kPa from the design's, docs/closed-loop.md)
+    onset_prior_kpa: float = 60.0
+    #: onset correction: the largest shift believed, kPa (a larger one would put the
+    #: corrected first working pressure below zero or the whole curve past the maximum)
+    onset_limit_kpa: float = 130.0
+    #: onset correction: what a measurement is trusted to, mm (the tracker's noise plus
+    #: the model's other errors, which the shift is not meant to absorb)
+    onset_noise_mm: float = 0.3
+    #: onset correction: how far the shift may move between measurements, kPa (one shift
+    #: is not the whole difference of two MPAM curves: what it stands for changes along
+    #: the curve, and the estimate follows)
+    onset_drift_kpa: float = 5.0
 
     def __post_init__(self) -> None:
         check_range("kp", self.kp, "", 0.0, 2.0)
@@ -120,6 +158,10 @@ class ServoSettings:
         check_range("lag_s", self.lag_s, "s", 0.0, 1.0, low_open=True)
         check_choice("correction", self.correction, CORRECTIONS)
         check_range("rls_forgetting", self.rls_forgetting, "", 0.9, 1.0)
+        check_range("onset_prior_kpa", self.onset_prior_kpa, "kPa", 0.0, 500.0, low_open=True)
+        check_range("onset_limit_kpa", self.onset_limit_kpa, "kPa", 0.0, 500.0)
+        check_range("onset_noise_mm", self.onset_noise_mm, "mm", 0.0, 10.0, low_open=True)
+        check_range("onset_drift_kpa", self.onset_drift_kpa, "kPa", 0.0, 500.0)
 
     def replace(self, **changes) -> ServoSettings:
         return replace(self, **changes)
@@ -142,6 +184,7 @@ class ServoCommand:
         rate_limited: a set-point step was cut by the rate limit.
         lost_frames: frames in a row without a measurement.
         flags: ``tracking_lost``, ``clamped``, ``rate_limited``, ``no_measurement``.
+        onset_shift_pa: the onset correction's estimate then (0 without it), Pa.
     """
 
     time_s: float
@@ -156,6 +199,7 @@ class ServoCommand:
     rate_limited: bool
     lost_frames: int
     flags: tuple = field(default_factory=tuple)
+    onset_shift_pa: float = 0.0
 
 
 class _AffineRLS:
@@ -186,6 +230,50 @@ class _AffineRLS:
         return np.linalg.solve(M, y - self.theta[2])
 
 
+class _OnsetShift:
+    """One pressure shift ``s`` (Pa), estimated: the device's muscles at ``p`` bend the
+    backbone as the model's do at ``p + s``. Started at 0 (the design) with a prior spread.
+
+    Each measurement is inverted for the shift that explains it (a search along the
+    shift: the model's curve is flat below its first working pressure, where a
+    linearisation at the estimate sees nothing), with the spread the measurement's
+    noise over the curve's slope there; the two are fused as a Kalman filter does.
+    """
+
+    def __init__(self, prior_pa: float, limit_pa: float, noise_m: float,
+                 drift_pa: float) -> None:
+        self.shift_pa = 0.0
+        self.var = prior_pa**2
+        self.limit = limit_pa
+        self.noise_m = noise_m
+        self.drift_var = drift_pa**2
+        self.grid = np.linspace(-limit_pa, limit_pa, 27)
+        self.count = 0
+
+    def update(self, measured_m: np.ndarray, expected: Callable[[float], np.ndarray]) -> None:
+        """One measurement of the tip, and the model's tip as a function of the shift."""
+        miss = np.array([np.linalg.norm(expected(float(s)) - measured_m) for s in self.grid])
+        k = int(np.argmin(miss))
+        if k in (0, len(self.grid) - 1):
+            best = float(self.grid[k])
+        else:  # the parabola through the three nearest
+            a, b, c = miss[k - 1], miss[k], miss[k + 1]
+            den = a - 2 * b + c
+            step = self.grid[1] - self.grid[0]
+            best = float(self.grid[k] + (0.5 * (a - c) / den * step if den > 0 else 0.0))
+        h = 5e3
+        slope = np.linalg.norm(expected(best + h) - expected(best - h)) / (2 * h)  # m/Pa
+        if slope * h < 1e-6:
+            return  # no muscle where its curve bends: the measurement says nothing of s
+        self.var += self.drift_var
+        var_meas = (self.noise_m / slope) ** 2
+        gain = self.var / (self.var + var_meas)
+        self.shift_pa = float(np.clip(self.shift_pa + gain * (best - self.shift_pa),
+                                      -self.limit, self.limit))
+        self.var *= var_meas / (self.var + var_meas)
+        self.count += 1
+
+
 class ServoController:
     """Closed-loop front-view tip control on the nominal design (module docstring).
 
@@ -206,8 +294,11 @@ class ServoController:
         self.solver = solver
         self.settings = settings or ServoSettings()
         self.closed_loop = bool(closed_loop)
-        self._rls = (_AffineRLS(self.settings.rls_forgetting)
-                     if self.settings.correction == "rls" else None)
+        st = self.settings
+        self._rls = _AffineRLS(st.rls_forgetting) if st.correction == "rls" else None
+        self._onset = (_OnsetShift(st.onset_prior_kpa * 1e3, st.onset_limit_kpa * 1e3,
+                                   st.onset_noise_mm * 1e-3, st.onset_drift_kpa * 1e3)
+                       if st.correction == "onset" else None)
         self.reset()
 
     def reset(self) -> None:
@@ -223,7 +314,8 @@ class ServoController:
         self._target_at_loss: np.ndarray | None = None
         self._velocity = np.zeros(2)
         self._lagged = np.zeros(3)            # the set-points through the assumed lag
-        self._model_history: deque = deque(maxlen=64)  # (time, model tip of _lagged)
+        self._lag_history: deque = deque(maxlen=64)  # (time, _lagged)
+        self._clamped = False
 
     # ------------------------------------------------------------ inputs
     def set_target(self, target_m, time_s: float | None = None) -> None:
@@ -286,6 +378,35 @@ class ServoController:
             return np.asarray(surface.tip_one(p))[:2]
         return np.asarray(self.solver.forward.tips(p.reshape(1, 3)))[0, :2]
 
+    @property
+    def onset_shift_pa(self) -> float:
+        """The estimated pressure shift of the device's muscles (Pa; 0 without the onset
+        correction): set-points are the model's pressures minus it."""
+        return 0.0 if self._onset is None else self._onset.shift_pa
+
+    def _to_device(self, model_pa: np.ndarray, shift_pa: float | None = None) -> np.ndarray:
+        """Set-points for the model's pressures: each muscle that is on, less the shift."""
+        s = self.onset_shift_pa if shift_pa is None else shift_pa
+        p = np.asarray(model_pa, float)
+        return np.where(p > 0, np.clip(p - s, 0.0, self.design.max_pressure), 0.0)
+
+    def corrected_xy(self, pressures_pa, shift_pa: float | None = None) -> np.ndarray:
+        """The front-view tip the corrected model expects of the device at the set-points:
+        the model's at each muscle's pressure plus the shift (below the model's first
+        working pressure its curve is flat, and the muscle is taken as off)."""
+        s = self.onset_shift_pa if shift_pa is None else shift_pa
+        p = np.asarray(pressures_pa, float)
+        if s == 0.0:
+            return self.model_xy(p)
+        q = np.where(p > 0, np.minimum(p + s, self.design.max_pressure), 0.0)
+        q = np.where(q >= self.solver.surface.low_pa, q, 0.0)
+        return self.model_xy(q)
+
+    def _learn_onset(self, measured: np.ndarray, seen_at: float) -> None:
+        """One step of the onset filter on a measurement of a frame exposed at ``seen_at``."""
+        then = self._lagged_at(seen_at)
+        self._onset.update(measured, lambda s: self.corrected_xy(then, s))
+
     def jacobian_mm_per_kpa(self, pressures_pa) -> np.ndarray | None:
         """d(front-view tip, mm) / d(pressure, kPa) of the model's two active muscles (2x2).
 
@@ -318,17 +439,22 @@ class ServoController:
         # a path is led by its velocity; a jump (a step, a click) is not a path
         self._velocity = v if np.linalg.norm(v) <= s.max_lead_speed_m_s else np.zeros(2)
 
-    def _predicted(self, measured: np.ndarray, seen_at: float) -> np.ndarray:
-        """Where the measured tip is going: plus the model's motion still to come."""
-        if not self.settings.predictor or not self._model_history:
-            return measured
-        then = self._model_history[0][1]
-        for t, xy in self._model_history:
-            if t <= seen_at + 1e-9:
-                then = xy
+    def _lagged_at(self, time_s: float) -> np.ndarray:
+        """The set-points through the assumed lag at ``time_s`` (from the history)."""
+        then = self._lag_history[0][1] if self._lag_history else self._lagged
+        for t, p in self._lag_history:
+            if t <= time_s + 1e-9:
+                then = p
             else:
                 break
-        return measured + (self.model_xy(self.pressures) - then)
+        return then
+
+    def _predicted(self, measured: np.ndarray, seen_at: float) -> np.ndarray:
+        """Where the measured tip is going: plus the model's motion still to come."""
+        if not self.settings.predictor or not self._lag_history:
+            return measured
+        then = self.corrected_xy(self._lagged_at(seen_at))
+        return measured + (self.corrected_xy(self.pressures) - then)
 
     # ------------------------------------------------------------ the update
     def update(self, time_s: float, measured_m=None, measured_at_s: float | None = None
@@ -347,10 +473,10 @@ class ServoController:
         y = None
         if measured_m is not None:
             y = check_finite("measured tip", measured_m, "m").reshape(2)
-        if s.predictor:
+        if s.predictor or self._onset is not None:
             if dt > 0:
                 self._lagged += (self.pressures - self._lagged) * (1 - math.exp(-dt / s.lag_s))
-            self._model_history.append((time_s, self.model_xy(self._lagged)))
+            self._lag_history.append((time_s, self._lagged.copy()))
         err = None
         if y is None:
             self.lost += 1
@@ -359,6 +485,10 @@ class ServoController:
             self.lost = 0
             self._target_at_loss = None
             seen_at = measured_at_s if measured_at_s is not None else time_s
+            if self._onset is not None and self.closed_loop and not self._clamped:
+                # (at the workspace's boundary a device that falls short reads as a shift
+                # without end: the estimate stands still there, as the integral does)
+                self._learn_onset(y, seen_at)
             err = self.target_at(seen_at) - self._predicted(y, seen_at)
             if self._rls is not None:
                 self._rls.update(self.model_xy(self.pressures), y)
@@ -397,7 +527,7 @@ class ServoController:
             clamped = False
         else:
             res = self._ik(aim)
-            wanted = np.asarray(res.pressures_pa, float)
+            wanted = self._to_device(res.pressures_pa)
             reached = np.asarray(res.reached_m, float)
             clamped = bool(res.clamped)
         if clamped and mode == "closed_loop":
@@ -416,7 +546,9 @@ class ServoController:
                 self.integral = integral_before  # conditional integration
         p = np.clip(self.pressures + step, 0.0, self.design.max_pressure)
         self.pressures = p
+        self._clamped = clamped
         if mode == "closed_loop" and err is not None:
             self.safe_pressures = p.copy()
         return ServoCommand(time_s, self.target.copy(), aim.copy(), reached.copy(), p.copy(),
-                            mode, y, err, clamped, rate_limited, self.lost, tuple(flags))
+                            mode, y, err, clamped, rate_limited, self.lost, tuple(flags),
+                            self.onset_shift_pa)

@@ -33,10 +33,31 @@ from ..vision.track import TipTracker, front_view_tip, stereo_tip
 from .device import SimulatedDevice
 
 __all__ = ["LoopRecord", "run_loop", "servo_step", "servo_path", "StepResult", "PathResult",
-           "seeded_targets", "path_schedule", "SETTLE_BAND", "make_device"]
+           "seeded_targets", "path_schedule", "SETTLE_BAND", "make_device", "servo_settings",
+           "settings_for", "PLANT_LAG_S"]
 
 #: Settling band of a step: 2 % of the step (the usual control-engineering criterion).
 SETTLE_BAND = 0.02
+
+#: How far the firmware's pressure controller (``pneumatics="plant"``) lags the controller's
+#: rate-limited set-points, s: one camera frame at 60 fps. Measured on the simavr plant: a
+#: set-point moving 67 kPa a frame (4000 kPa/s) is met within 3 kPa by the next frame
+#: (docs/closed-loop.md), where the ``"lag"`` back-end's 50 ms would leave it a third behind.
+PLANT_LAG_S = 1.0 / 60.0
+
+
+def servo_settings(pneumatics: str, lag_tau_s: float = 0.05, **changes) -> ServoSettings:
+    """The controller's settings for the pneumatics it drives: the predictor's lag and the
+    lead are the pneumatics' own (``"plant"``: :data:`PLANT_LAG_S`; ``"lag"``: its tau)."""
+    lag = PLANT_LAG_S if pneumatics == "plant" else float(lag_tau_s)
+    return ServoSettings(lag_s=lag, lead_s=lag).replace(**changes)
+
+
+def settings_for(device: SimulatedDevice, settings: ServoSettings | None = None
+                 ) -> ServoSettings:
+    """``settings``, or else :func:`servo_settings` of the device's pneumatics."""
+    return settings if settings is not None else servo_settings(device.pneumatics,
+                                                                device.lag_tau_s)
 
 
 @dataclass
@@ -192,11 +213,12 @@ def servo_step(nominal: EndEffectorDesign, device: SimulatedDevice, target_m, *,
                duration_s: float = 1.5, hide=None, solver=None) -> StepResult:
     """From rest, step to ``target_m`` at ``rest_s`` and hold it to ``duration_s``.
 
+    ``settings`` default: :func:`servo_settings` of the device's pneumatics.
     ``hide=(start_s, end_s)`` hides the tip mark from the camera meanwhile
     (times from the run's start).
     """
     target = np.asarray(target_m, float).reshape(2)
-    ctl = ServoController(nominal, settings, solver=solver)
+    ctl = ServoController(nominal, settings_for(device, settings), solver=solver)
     t0 = device.time_s
     if hide is not None:
         device.hide_marker(t0 + hide[0], t0 + hide[1])
@@ -292,7 +314,8 @@ class PathResult:
 def servo_path(nominal: EndEffectorDesign, make: Callable[[], SimulatedDevice],
                points_m, shape: str, *, speed_m_s: float = 5e-3, closed: bool,
                settings: ServoSettings | None = None, approach_s: float = 1.0) -> PathResult:
-    """Follow the path at ``speed_m_s``, closed loop and open loop, each on a fresh device.
+    """Follow the path at ``speed_m_s``, closed loop and open loop, each on a fresh device
+    (``settings`` default: :func:`servo_settings` of the device's pneumatics).
 
     Each run first holds the path's start for ``approach_s`` (so both start
     from the tip at rest there), then moves; the errors are over the moving part.
@@ -305,7 +328,8 @@ def servo_path(nominal: EndEffectorDesign, make: Callable[[], SimulatedDevice],
     recs = []
     for loop_closed in (True, False):
         with make() as dev:
-            ctl = ServoController(nominal, settings, closed_loop=loop_closed)
+            ctl = ServoController(nominal, settings_for(dev, settings),
+                                  closed_loop=loop_closed)
             recs.append(run_loop(dev, ctl, schedule, approach_s + duration))
     rec_c, rec_o = recs
     moving = rec_c.time_s >= approach_s

@@ -200,6 +200,7 @@ class SimulatedDevice:
             self.scene = Scene()
         self._pneu = _Plant(design, seed) if pneumatics == "plant" else _Lag(design, lag_tau_s)
         self.pneumatics = pneumatics
+        self.lag_tau_s = float(lag_tau_s)
         self._queue: deque = deque()
         self._hidden: list[tuple[float, float]] = []
         self._pose_key: bytes | None = None

@@ -27,7 +27,7 @@ import numpy as np
 from ..control.servo import ServoController, ServoSettings
 from ..design import EndEffectorDesign
 from ..errors import InputError, check_range
-from .closed_loop import LoopRecord, run_loop
+from .closed_loop import LoopRecord, run_loop, settings_for
 from .device import SimulatedDevice
 
 __all__ = ["SessionStep", "session_steps", "target_tour"]
@@ -83,7 +83,7 @@ def target_tour(nominal: EndEffectorDesign, device: SimulatedDevice, targets_m, 
     check_range("hold", hold_s, "s", 0.1, 60.0)
     if not np.all(np.isfinite(targets)):
         raise InputError("every target must be two finite numbers of m")
-    ctl = ServoController(nominal, settings)
+    ctl = ServoController(nominal, settings_for(device, settings))
 
     def schedule(t: float) -> np.ndarray:
         return targets[min(int(t / hold_s), len(targets) - 1)]
