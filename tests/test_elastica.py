@@ -36,7 +36,7 @@ import numpy as np
 import pytest
 
 from softcath import PAPER_PROTOTYPE
-from softcath.kinematics import solve_rod
+from softcath.kinematics import blocked_tip_force, solve_rod
 from support.extras import need
 
 need("test", "elastica")
@@ -82,7 +82,10 @@ def runs(ours):
         if key not in cache:
             cache[key] = relax(D, tensions=ours[name].forces, tip_force_n=CASES[name][1],
                                elements=elements, clamp=clamp)
+            # At rest: the tip moved < 0.1 um in the last time constant of the first
+            # bending mode (~40 ms), and no node is faster than 10 um/s.
             assert cache[key].at_rest, cache[key]
+            assert cache[key].tip_speed_m_per_s < 1e-5, cache[key]
         return cache[key]
 
     return run
@@ -147,3 +150,19 @@ def test_pyelastica_own_clamp_is_first_order(ours, runs):
     m20 = _error(runs("tip force", 20).tip_m, ref)
     assert 1.6 < e10 / e20 < 2.4
     assert e20 > 10 * m20
+
+
+def test_blocked_tip_force_holds_pyelastica_on_the_axis(runs):
+    """Section 5.3's contact: R at 827 kPa and the lateral force softcath finds holding the
+    catheter tip on the axis. PyElastica's rod under that force and those tensions
+    puts the catheter tip where softcath's does, within 1 % of the free tip's
+    distance from the axis (24.7 mm: within 0.25 mm; measured 0.02 mm)."""
+    held = blocked_tip_force(D, np.array([827e3, 0.0, 0.0]))
+    assert held.converged
+    free = float(np.hypot(*held.free.catheter_tip[:2]))
+    for n in (20, 40):
+        rest = relax(D, tensions=held.blocked.forces, tip_force_n=held.blocked_force_vector_n,
+                     elements=n)
+        assert rest.at_rest and rest.tip_speed_m_per_s < 1e-5, rest
+        assert float(np.linalg.norm(rest.catheter_tip_m - held.blocked.catheter_tip)) < 0.01 * free
+        assert float(np.linalg.norm(rest.tip_m - held.blocked.tip)) < 0.01 * free
