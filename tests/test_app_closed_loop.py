@@ -84,3 +84,119 @@ def test_the_controller_takes_over_held_setpoints_within_its_rate_limit():
     assert not math.isnan(prev[0])
     with pytest.raises(InputError):
         ctl.start_from([math.nan, 0, 0], [0, 0])
+
+
+# ---------------------------------------------------------------- the camera's loop
+
+class _Clock:
+    """Simulated time for the loop, the pneumatics and the camera alike."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def _servo(spec, clock=None):
+    """A CameraServo beside a ControlLoop on the first-order pneumatics (tau 50 ms, the
+    controller's assumed lag) and the shipped inverse kinematics of the prototype."""
+    from softcath.app.closed_loop import CameraServo
+    from softcath.control import ControlLoop
+    from softcath.hardware import FirstOrderBackend
+    from softcath.inverse import get_solver
+
+    kw = {} if clock is None else {"clock": clock}
+    backend = FirstOrderBackend(PAPER_PROTOTYPE, 0.05, **kw)
+    loop = ControlLoop(PAPER_PROTOTYPE, backend, solver=get_solver(PAPER_PROTOTYPE),
+                       pose="slack", **kw)
+    servo = CameraServo(PAPER_PROTOTYPE, loop, spec)
+    loop.set_feedback(servo.feedback)
+    return servo
+
+
+def test_a_click_on_the_camera_image_is_the_point_seen_there():
+    from softcath.app.closed_loop import ClosedLoopSpec, EndoscopeView
+    from softcath.vision.render import Scene
+    from softcath.vision.track import TipTracker
+
+    servo = _servo(ClosedLoopSpec(mismatch_pct=0.0))
+    cam = servo.camera
+    # the device without a mismatch is the model: its tip is where the model puts it
+    view = EndoscopeView(PAPER_PROTOTYPE, servo.spec)
+    for target in ([6e-3, -3e-3], [-9e-3, 4e-3], [1e-3, 12e-3], [0.0, 0.0]):
+        ik = servo.controller.solver.solve(np.array(target), "model", predict="tables")
+        tip, image = view.pose(ik.pressures_pa)
+        uv_drawn = cam.project(tip)  # the renderer's projection of the mark's centre
+        obs = TipTracker(cam, Scene(tube=False).marker_radius).update(image)
+        assert obs is not None
+        # the mark is drawn where the camera model projects it (the tracker's 0.5 px,
+        # docs/closed-loop.md section 2)
+        assert np.linalg.norm(obs.uv - uv_drawn) <= 0.5
+        # a click there is the tip's front-view point: the pixel's ray at the model's tip
+        # height (its pair tables' height, within a few micrometres of the pose's)
+        xy = servo.pixel_to_target_m(*uv_drawn)
+        assert np.linalg.norm(xy - tip[:2]) <= 0.02e-3
+        # a click on the mark the tracker found: within the tracker's 0.15 mm
+        assert np.linalg.norm(servo.pixel_to_target_m(*obs.uv) - tip[:2]) <= 0.15e-3
+        # and the target drawn on the image goes back to the same target (its pixel is
+        # rounded to 0.01 px, ~3 micrometres at the tip)
+        back = servo.pixel_to_target_m(*servo.target_to_pixel(target))
+        np.testing.assert_allclose(back, target, atol=5e-6)
+    # the image centre is the axis (no distortion, principal point at the centre)
+    w, h = cam.image_size
+    np.testing.assert_allclose(servo.pixel_to_target_m((w - 1) / 2, (h - 1) / 2), [0, 0],
+                               atol=1e-9)
+    with pytest.raises(InputError, match="u_px"):
+        servo.pixel_to_target_m(w + 1.0, 10.0)
+    with pytest.raises(InputError, match="v_px"):
+        servo.pixel_to_target_m(10.0, math.nan)
+
+
+def test_closing_the_loop_hands_over_the_setpoints_and_removes_the_models_error():
+    from softcath.app.closed_loop import ClosedLoopSpec, EndoscopeView
+
+    clock = _Clock()
+    servo = _servo(ClosedLoopSpec(mismatch_pct=15.0, seed=0, closed=False), clock)
+    loop = servo.loop
+    view = EndoscopeView(servo.mismatch.design, servo.spec)  # the device, not the model
+    target = np.array([6e-3, -3e-3])
+    loop.set_target(*target)
+    dt, ticks = 1 / 30, 6  # camera frames at 30 fps, six loop ticks a frame (180 Hz)
+    rate = servo.controller.settings.max_rate_kpa_per_s * 1e3  # Pa/s
+
+    def run_frame(k: int) -> list:
+        p = loop.latest().measured_pa
+        tip, image = view.pose([*p, 1.0])
+        servo.process_frame(k * dt, image, (k - 1) * dt)
+        recs = []
+        for _ in range(ticks):
+            clock.t += dt / ticks
+            recs.append(loop.step())
+        return recs, tip
+
+    loop.step()
+    for k in range(1, 30):  # open loop: the model's pressures, the camera watching
+        recs, tip = run_frame(k)
+    open_error = np.linalg.norm(tip[:2] - target)
+    assert all(np.all(np.isfinite(r.measured_tip_m)) for r in recs)  # measured, open loop
+    np.testing.assert_allclose(recs[-1].measured_tip_m, tip[:2], atol=0.2e-3)
+    held = recs[-1].setpoints_pa
+    servo.set_closed(True)
+    clock.t += dt / ticks
+    rec = loop.step()
+    np.testing.assert_array_equal(rec.setpoints_pa, held)  # the hand-over holds them
+    assert "servo_closed_loop" in rec.flags
+    prev = held
+    for k in range(30, 90):
+        recs, tip = run_frame(k)
+        for r in recs:
+            # never more than the controller's rate limit a frame
+            assert np.all(np.abs(r.setpoints_pa - prev) <= rate * dt + 1.0)
+            prev = r.setpoints_pa
+            assert np.all(np.isfinite(r.measured_tip_m))
+    closed_error = np.linalg.norm(tip[:2] - target)
+    print(f"open loop {open_error * 1e3:.3f} mm, closed loop {closed_error * 1e3:.3f} mm")
+    # docs/closed-loop.md: several mm open loop on a 15 % device, <= 0.3 mm closed
+    assert open_error >= 1e-3
+    assert closed_error <= 0.3e-3 and closed_error * 10 <= open_error

@@ -18,7 +18,9 @@ interface:
 - the child streams its state after each loop step (at most
   :data:`PUBLISH_HZ` a second); :meth:`SessionProcess.state` returns the
   newest, shown as a lost link once it is older than
-  :data:`~softcath.app.session.STALE_AFTER_S` or the child has died;
+  :data:`~softcath.app.session.STALE_AFTER_S` or the child has died; with
+  the closed loop it also sends each new camera image for the page (JPEG, at
+  the camera's image rate, :meth:`SessionProcess.camera_image`);
 - the child vents and stops when told to, and by itself when the server
   process goes away (its end of the socket closes), so a killed server never
   leaves the device pressurized; SIGTERM does the same. It ignores SIGINT:
@@ -46,7 +48,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from ..design import EndEffectorDesign
-from ..errors import BackendError, CommandRefused
+from ..errors import BackendError, CommandRefused, InputError
 from .session import STALE_AFTER_S, check_stick_command, check_target_mm
 
 __all__ = ["SessionSpec", "SessionProcess", "PUBLISH_HZ", "ControlProcessError"]
@@ -81,6 +83,8 @@ class SessionSpec:
     silence_s: float = 1.0
     record: str | None = None
     loop_kwargs: dict[str, Any] = field(default_factory=dict)
+    #: the closed loop on the simulated camera (softcath.app.closed_loop.ClosedLoopSpec)
+    closed_loop: Any = None
 
 
 def _build(spec: SessionSpec):
@@ -104,7 +108,7 @@ def _build(spec: SessionSpec):
         return TeleopSession(spec.design, backend, backend_name=spec.backend,
                              rate_hz=spec.rate_hz, method=spec.method,
                              silence_s=spec.silence_s, recorder=recorder,
-                             loop_kwargs=spec.loop_kwargs)
+                             loop_kwargs=spec.loop_kwargs, closed_loop=spec.closed_loop)
     except BaseException:
         backend.close()
         if recorder is not None:
@@ -139,7 +143,7 @@ class _Child:
     def publish(self) -> None:
         """Send the state after each new loop step (at most PUBLISH_HZ a second)."""
         gap = 1.0 / PUBLISH_HZ
-        last_step = None
+        last_step = last_image = None
         while not self.stopping.is_set():
             t0 = time.monotonic()
             try:
@@ -147,6 +151,10 @@ class _Child:
                 if st["step"] != last_step or st["link"] != "ok":
                     last_step = st["step"]
                     self.send(("state", st))
+                image = self.session.camera_image()
+                if image is not None and image[0] != last_image:
+                    last_image = image[0]
+                    self.send(("camera", image))
             except (OSError, ValueError):
                 return  # the parent is gone; the main thread vents and stops
             except Exception:  # noqa: BLE001 - publishing must not end on one bad state
@@ -289,6 +297,7 @@ class SessionProcess:
         self._next_id = 0
         self._state: dict[str, Any] | None = None
         self._state_mono = 0.0
+        self._camera: tuple[int, bytes, dict[str, Any]] | None = None
         self._final: dict[str, Any] | None = None
         self._dropped = 0
         self._stopped = threading.Event()
@@ -342,6 +351,9 @@ class SessionProcess:
             if kind == "state":
                 with self._lock:
                     self._state, self._state_mono = msg[1], time.monotonic()
+            elif kind == "camera":
+                with self._lock:
+                    self._camera = msg[1]
             elif kind == "reply":
                 _, mid, result, error = msg
                 with self._lock:
@@ -490,6 +502,21 @@ class SessionProcess:
 
     def heartbeat(self) -> None:
         self._post("heartbeat")
+
+    def closed_loop(self, on: bool) -> None:
+        """Close or open the loop on the camera; waits for the child (which may refuse)."""
+        if not isinstance(on, bool):
+            raise InputError(f"closed loop 'on' must be true or false, got {str(on)[:40]!r}")
+        self._post("closed_loop", on, wait=True)
+
+    def camera_target(self, u_px: float, v_px: float) -> None:
+        """A target where the camera image was clicked (pixels); the child converts it."""
+        self._post("camera_target", u_px, v_px, wait=True)
+
+    def camera_image(self) -> tuple[int, bytes, dict[str, Any]] | None:
+        """The newest camera image the child sent, or None."""
+        with self._lock:
+            return self._camera
 
     def replay_control(self, *_: Any, **__: Any) -> None:
         raise CommandRefused("this is a live session; replay controls need `softcath replay`")

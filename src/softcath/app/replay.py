@@ -133,13 +133,17 @@ class ReplaySession:
 
     # ------------------------------------------------------------------ commands
     def _refuse(self, *_: Any, **__: Any) -> None:
-        raise CommandRefused("this is a replay of a recording; stick, target, E-stop and reset "
-                             "are disabled")
+        raise CommandRefused("this is a replay of a recording; stick, target, E-stop, reset "
+                             "and the closed loop are disabled")
 
-    stick = target = estop = reset = _refuse
+    stick = target = estop = reset = closed_loop = camera_target = _refuse
 
     def heartbeat(self) -> None:
         """Nothing to keep alive in a replay."""
+
+    def camera_image(self) -> None:
+        """A recording holds no camera images."""
+        return None
 
     # ------------------------------------------------------------------ views
     def _replay_info(self, pos: float) -> dict[str, Any]:

@@ -9,6 +9,9 @@ or a replay, :class:`~softcath.app.replay.ReplaySession`):
 - ``POST /api/stick {"x", "y"}`` (-512..512, paper section 5.2),
   ``/api/target {"x_mm", "y_mm"}``, ``/api/estop``, ``/api/reset``,
   ``/api/heartbeat``, and in a replay ``/api/replay {"action", ...}``;
+- with the closed loop (``softcath teleop --closed-loop``): ``POST
+  /api/closed-loop {"on"}``, ``POST /api/camera/target {"u_px", "v_px"}`` (a
+  click on the camera image) and ``GET /api/camera.jpg`` (the newest image);
 - ``/ws``: the state streamed at ``stream_hz``; it takes the same commands as
   JSON messages ``{"type": "stick", "x": .., "y": ..}`` and so on.
 
@@ -114,6 +117,21 @@ class ReplayCommand(BaseModel):
     speed: Annotated[float, Field(strict=True, allow_inf_nan=False)] | None = None
 
 
+class ClosedLoopCommand(BaseModel):
+    """``POST /api/closed-loop``: close (true) or open (false) the loop on the camera."""
+
+    model_config = ConfigDict(extra="forbid")
+    on: Annotated[bool, Field(strict=True)]
+
+
+class CameraTargetCommand(BaseModel):
+    """``POST /api/camera/target``: a click on the camera image, pixels (u right, v down)."""
+
+    model_config = ConfigDict(extra="forbid")
+    u_px: _FINITE
+    v_px: _FINITE
+
+
 class _Empty(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -121,6 +139,7 @@ class _Empty(BaseModel):
 _WS_COMMANDS: dict[str, type[BaseModel]] = {
     "stick": StickCommand, "target": TargetCommand, "replay": ReplayCommand,
     "estop": _Empty, "reset": _Empty, "heartbeat": _Empty,
+    "closed_loop": ClosedLoopCommand, "camera_target": CameraTargetCommand,
 }
 
 
@@ -181,6 +200,10 @@ def apply_command(session: Session, kind: str, body: Any) -> None:
         session.heartbeat()
     elif kind == "replay":
         session.replay_control(body.action, time_s=body.time_s, speed=body.speed)
+    elif kind == "closed_loop":
+        session.closed_loop(body.on)
+    elif kind == "camera_target":
+        session.camera_target(body.u_px, body.v_px)
     else:  # pragma: no cover - callers only pass known kinds
         raise InputError(f"unknown command {kind!r}")
 
@@ -505,7 +528,8 @@ class _Bucket:
 
 
 #: Commands that are rate-limited over HTTP (the E-stop never is).
-_LIMITED_PATHS = {"/api/stick", "/api/target", "/api/heartbeat", "/api/reset", "/api/replay"}
+_LIMITED_PATHS = {"/api/stick", "/api/target", "/api/heartbeat", "/api/reset", "/api/replay",
+                  "/api/closed-loop", "/api/camera/target"}
 
 
 class _RateLimit:
@@ -676,6 +700,34 @@ def create_app(session: Session, *, token: str | None = None,
         apply_command(session, "replay", cmd)
         return _ok(session)
 
+    # These wait for the control process's answer (a refusal must reach the page).
+    @app.post("/api/closed-loop")
+    def post_closed_loop(cmd: ClosedLoopCommand) -> dict[str, Any]:
+        """Close or open the loop on the endoscope camera (409 without a camera)."""
+        apply_command(session, "closed_loop", cmd)
+        return _ok(session)
+
+    @app.post("/api/camera/target")
+    def post_camera_target(cmd: CameraTargetCommand) -> dict[str, Any]:
+        """A target where the camera image was clicked: the point seen there (pixels, u
+        right and v down, of ``image_size_px``) at the model's tip height."""
+        apply_command(session, "camera_target", cmd)
+        return _ok(session)
+
+    @app.get("/api/camera.jpg")
+    async def get_camera_image():
+        """The endoscope camera's newest image (JPEG); what is drawn on it in the
+        ``X-Softcath-Camera`` header (JSON: frame, marker_px, target_px, ...)."""
+        image = session.camera_image()
+        if image is None:
+            return JSONResponse(status_code=404, content={
+                "detail": "no camera image in this session (softcath teleop --closed-loop "
+                          "has one)"})
+        _, jpeg, meta = image
+        return Response(content=jpeg, media_type="image/jpeg",
+                        headers={"X-Softcath-Camera": json.dumps(meta, allow_nan=False),
+                                 "Cache-Control": "no-store"})
+
     @app.websocket("/ws")
     async def ws_endpoint(ws: WebSocket) -> None:
         await ws.accept()
@@ -730,6 +782,8 @@ def _no_constant(name: str):
 
 #: Commands a WebSocket client may send faster than the rate limit: the newest waits its turn.
 _COALESCED = ("stick", "target", "heartbeat")
+#: Commands that wait for the control process's answer (run off the event loop).
+_ANSWERED = ("closed_loop", "camera_target")
 
 
 def _parse_ws_message(text: str) -> tuple[str, Any, BaseModel | dict[str, Any]] | dict[str, Any]:
@@ -822,6 +876,13 @@ class _WsCommands:
                         429, f"more than {COMMAND_RATE_HZ:g} commands a second: reset refused, "
                              "send it again", id=mid, command=kind))
                 # May wait for the device (or the control process): off the event loop.
+                return await self.reply(await asyncio.to_thread(_run_command, self.session,
+                                                                kind, mid, body))
+            if kind in _ANSWERED:
+                if not self.bucket.take():
+                    return await self.reply(_error(429, f"more than {COMMAND_RATE_HZ:g} "
+                                                        "commands a second", id=mid,
+                                                   command=kind))
                 return await self.reply(await asyncio.to_thread(_run_command, self.session,
                                                                 kind, mid, body))
             if kind in _COALESCED and (self.waiting or not self.bucket.take()):

@@ -13,7 +13,10 @@ the page needs around it:
 - recording of every loop step (:class:`softcath.store.Recorder`);
 - the stick-to-set-point latency: the time from a client's stick event
   (its ``t_ms`` stamp, or the server's receipt) to the moment the back-end's
-  ``set_pressures`` returned with the set-points of the first step that used it.
+  ``set_pressures`` returned with the set-points of the first step that used it;
+- with ``closed_loop`` (``softcath teleop --closed-loop``), the closed loop on
+  the simulated endoscope camera (:mod:`softcath.app.closed_loop`): the
+  toggle, a click on the camera image as a target, the image itself.
 
 The loop runs in its own thread; commands arrive from the web server's
 threads. Everything shared is guarded by one lock. ``softcath teleop`` runs
@@ -75,6 +78,9 @@ class Session(Protocol):
     def estop(self) -> None: ...
     def reset(self) -> None: ...
     def heartbeat(self) -> None: ...
+    def closed_loop(self, on: bool) -> None: ...
+    def camera_target(self, u_px: float, v_px: float) -> None: ...
+    def camera_image(self) -> tuple[int, bytes, dict[str, Any]] | None: ...
     def replay_control(self, action: str, time_s: float | None = None,
                        speed: float | None = None) -> None: ...
 
@@ -183,7 +189,7 @@ class TeleopSession:
                  backend_name: str | None = None, rate_hz: float = 200.0,
                  method: str = "model", silence_s: float = DEFAULT_SILENCE_S,
                  recorder=None, loop_factory: Callable[..., Any] | None = None,
-                 loop_kwargs: dict[str, Any] | None = None) -> None:
+                 loop_kwargs: dict[str, Any] | None = None, closed_loop=None) -> None:
         check_range("silence_s", silence_s, "s", 0.0, 60.0, low_open=True)
         self.design = design
         self.backend_name = backend_name or getattr(backend, "name", "backend")
@@ -209,6 +215,13 @@ class TeleopSession:
         factory = loop_factory or _default_loop_factory()
         self.loop = factory(design, self._backend, rate_hz=rate_hz, method=method,
                             on_step=self._on_step, **(loop_kwargs or {}))
+        #: the closed loop on the camera (softcath.app.closed_loop.CameraServo), or None
+        self.servo = None
+        if closed_loop is not None:
+            from .closed_loop import CameraServo
+
+            self.servo = CameraServo(design, self.loop, closed_loop)
+            self.loop.set_feedback(self.servo.feedback)
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="softcath-silence",
                                           daemon=True)
@@ -232,14 +245,24 @@ class TeleopSession:
         self._started_mono = time.monotonic()
         self.loop.start()
         self._watchdog.start()
+        if self.servo is not None:
+            try:
+                self.servo.start()  # the camera's process and its first frames
+            except BaseException:
+                self.stop()
+                raise
 
     def stop(self) -> None:
         """Vent, stop the loop, close the back-end and the recording."""
         if not self._running:
+            if self.servo is not None:
+                self.servo.stop()
             self._close_backend()
             return
         self._running = False
         self._stop.set()
+        if self.servo is not None:
+            self.servo.stop()  # its last set-points hold until the vent below
         try:
             try:
                 self.loop.estop()  # leave nothing pressurized behind
@@ -374,6 +397,8 @@ class TeleopSession:
         with self._lock:
             self._vent_reason = None
             self._armed = False
+        if self.servo is not None:
+            self.servo.restart()  # from the vented muscles, within its rate limit
         self.loop.reset()
         if self.recorder is not None:
             self.recorder.event("reset", "")
@@ -384,6 +409,31 @@ class TeleopSession:
 
     def replay_control(self, *_: Any, **__: Any) -> None:
         raise CommandRefused("this is a live session; replay controls need `softcath replay`")
+
+    def _servo_or_refuse(self):
+        if self.servo is None:
+            raise CommandRefused("closed loop needs a camera on the tip, and this session has "
+                                 "none: start it with `softcath teleop --closed-loop` (the "
+                                 "simulated endoscope camera, sim or simavr back-end)")
+        return self.servo
+
+    def closed_loop(self, on: bool) -> None:
+        """Close (True) or open the loop on the camera; refused without one."""
+        servo = self._servo_or_refuse()
+        servo.set_closed(on)
+        self._touch(arm=bool(on))
+        if self.recorder is not None:
+            self.recorder.event("closed_loop", "on" if on else "off")
+
+    def camera_target(self, u_px: float, v_px: float) -> None:
+        """A target where the camera image was clicked (pixels): the front-view point
+        seen there at the model's tip height."""
+        xy = self._servo_or_refuse().pixel_to_target_m(u_px, v_px)
+        self.target(float(xy[0]) / MM, float(xy[1]) / MM)
+
+    def camera_image(self) -> tuple[int, bytes, dict[str, Any]] | None:
+        """The camera's newest JPEG (number, bytes, what the page draws on it), or None."""
+        return None if self.servo is None else self.servo.latest_image()
 
     # ------------------------------------------------------------------ views
     def state(self) -> dict[str, Any]:
@@ -404,6 +454,7 @@ class TeleopSession:
         out["mode"] = self.mode
         out["vent_reason"] = vent_reason if out["estop"] or vent_reason else None
         out["recording"] = self._recording_status()
+        out["servo"] = None if self.servo is None else self.servo.status()
         return out
 
     def _recording_status(self) -> dict[str, Any] | None:
@@ -428,7 +479,8 @@ class TeleopSession:
                 "silence_s": self.silence_s, "design": design_summary(self.design),
                 "target_limit_mm": self.target_limit_mm(),
                 "stick_full_scale": STICK_FULL_SCALE,
-                "recording": None if self.recorder is None else str(self.recorder.path)}
+                "recording": None if self.recorder is None else str(self.recorder.path),
+                "camera": None if self.servo is None else self.servo.config()}
 
     def stats(self) -> dict[str, Any]:
         """Counters: steps, measured rate, latencies, silence vents, recording."""
@@ -463,4 +515,5 @@ class TeleopSession:
             "recording": None if self.recorder is None else self.recorder.stats(),
             "loop": loop_stats,
             "loop_realtime_error": getattr(self.loop, "realtime_error", None),
+            "camera": None if self.servo is None else self.servo.stats(),
         }

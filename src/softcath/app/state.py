@@ -70,6 +70,7 @@ def state_dict(rec: Any, *, step: int, backend: str, link_fresh: bool = True,
     sector = getattr(rec, "sector", None)
     bb = getattr(rec, "backbone_m", None)
     pred = getattr(rec, "predicted_tip_m", None)
+    measured = getattr(rec, "measured_tip_m", None)
     stick = rec.stick
     reported_sp = getattr(rec, "reported_setpoints_pa", None)
     reported_estop = getattr(rec, "reported_estop", None)
@@ -85,6 +86,8 @@ def state_dict(rec: Any, *, step: int, backend: str, link_fresh: bool = True,
         "sent_kpa": _clean(_kpa(rec.setpoints_pa)),
         "measured_kpa": _clean(_kpa(rec.measured_pa)),
         "tip_mm": _clean(_mm(rec.tip_m)),
+        # the front-view tip the camera measured (closed loop); None: not measured
+        "measured_tip_mm": [None, None] if measured is None else _clean(_mm(measured)),
         "predicted_tip_mm": [None, None, None] if pred is None else _clean(_mm(pred)),
         "backbone_mm": [] if bb is None else _clean(_mm(bb)),
         "clamped": bool(rec.clamped),
@@ -103,7 +106,8 @@ def empty_state(backend: str) -> dict[str, Any]:
     nan2, nan3 = [None, None], [None, None, None]
     return {"time_s": 0.0, "step": -1, "stick": None, "target_mm": nan2,
             "reached_mm": nan2, "pressures_kpa": nan3, "sent_kpa": nan3, "measured_kpa": nan3,
-            "tip_mm": nan3, "predicted_tip_mm": nan3, "backbone_mm": [], "clamped": False,
+            "tip_mm": nan3, "measured_tip_mm": nan2, "predicted_tip_mm": nan3,
+            "backbone_mm": [], "clamped": False,
             "sector": None, "estop": False, "estop_pending": False, "backend": backend,
             "link": "lost", "age_s": 0.0,
             "flags": ["no-step-yet"]}

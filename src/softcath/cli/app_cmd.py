@@ -45,6 +45,20 @@ def register(sub) -> None:
                         f"machine cannot delay its ticks (default {DEFAULT_REALTIME_PRIORITY}; "
                         "needs root or CAP_SYS_NICE, else it runs normally and says so; "
                         "0: never)")
+    p.add_argument("--closed-loop", action="store_true",
+                   help="close the loop on the endoscope camera: a simulated device that is "
+                        "not the model, its camera image on the page (click it to set a "
+                        "target) and a toggle; sim or simavr back-end")
+    p.add_argument("--mismatch", type=float, default=None, metavar="PCT",
+                   help="with --closed-loop: the device's uncertain parameters drawn within "
+                        "+-PCT %% of the design, muscle angles within +-PCT/3 deg (default 15)")
+    p.add_argument("--seed", type=int, default=None, metavar="N",
+                   help="with --closed-loop: seed of the draw and the image noise (default 0)")
+    p.add_argument("--camera-fps", type=float, default=None, metavar="FPS",
+                   help="with --closed-loop: camera frames a second, 30-60 (default 30)")
+    p.add_argument("--image-hz", type=float, default=None, metavar="HZ",
+                   help="with --closed-loop: camera images a second sent to the page, 1-30 "
+                        "(default 12)")
 
     p = add_command(sub, "replay", _replay, "play a recording back on the teleoperation page",
                     design=False, needs=("web",))
@@ -153,6 +167,7 @@ def _teleop(args) -> Output:
     check_range("--silence-s", silence, "s", 0.0, 60.0, low_open=True)
     allowed = _check_access(args)
     stream_hz = _stream_hz(args)
+    _closed_loop_spec(args)  # bad closed-loop flags are refused before the slow start-up
     # Claim the port before the slow start-up (inverse-kinematics tables), so that a
     # port in use is reported at once.
     sock = bind_socket(args.host, args.port)
@@ -175,7 +190,8 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
                                          method=args.method, silence_s=silence,
                                          record=args.record,
                                          loop_kwargs={"realtime_priority": rt or None,
-                                                      "model": args.model}))
+                                                      "model": args.model},
+                                         closed_loop=_closed_loop_spec(args)))
     try:
         app = create_app(session, token=args.token, allowed_hosts=allowed,
                          stream_hz=stream_hz)
@@ -203,6 +219,11 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
     p95 = stats["stick_event_to_setpoint"]["p95_ms"]
     if p95 is not None:
         rows.append(("stick -> set-point p95 (ms)", p95))
+    camera = stats.get("camera")
+    if camera:
+        data["camera"] = camera
+        rows.append(("camera frames", f"{camera['frames']} ({camera['late_frames']} late, "
+                                      f"{camera['frames_without_tip']} without the tip)"))
     if stats.get("error"):
         code = (stats.get("control_process") or {}).get("exit_code")
         rows.append(("problem", f"{stats['error']} (exit status {code})"))
@@ -215,6 +236,30 @@ def _teleop_serve(args, design, silence, allowed, stream_hz, sock) -> Output:
         if rec_stats.get("error"):
             rows.append(("recording problem", rec_stats["error"]))
     return Output(data, format_table(rows))
+
+
+def _closed_loop_spec(args):
+    """The simulated device and camera of ``--closed-loop`` (None without it)."""
+    from ..app.closed_loop import DEFAULT_CAMERA_FPS, DEFAULT_IMAGE_HZ, ClosedLoopSpec
+
+    given = [flag for flag, v in (("--mismatch", args.mismatch), ("--seed", args.seed),
+                                  ("--camera-fps", args.camera_fps),
+                                  ("--image-hz", args.image_hz)) if v is not None]
+    if not args.closed_loop:
+        if given:
+            raise InputError(f"{given[0]} needs --closed-loop")
+        return None
+    from ..extras import require
+
+    require("vision", what="--closed-loop")  # the camera's renderer and the tip tracker
+    if args.backend.partition(":")[0] not in ("sim", "simavr"):
+        raise InputError(f"--closed-loop needs the sim or simavr back-end (its camera is "
+                         f"simulated); got --backend {args.backend}")
+    return ClosedLoopSpec(mismatch_pct=15.0 if args.mismatch is None else args.mismatch,
+                          seed=0 if args.seed is None else args.seed,
+                          fps=DEFAULT_CAMERA_FPS if args.camera_fps is None else args.camera_fps,
+                          image_hz=DEFAULT_IMAGE_HZ if args.image_hz is None else args.image_hz,
+                          model=args.model)
 
 
 def _replay(args) -> Output:

@@ -297,7 +297,8 @@ class ControlLoop:
         tick's target and the set-points the previous tick sent (zeros while
         E-stopped), and returns None (the inverse kinematics' set-points
         stand) or ``(pressures_pa, measured_tip_m, flags)``: the set-points to
-        send (the back-end clamps them as any others), the front-view tip a
+        send (the back-end clamps them as any others; None: the inverse
+        kinematics' stand, as when a camera watches an open loop), the front-view tip a
         camera measured, (2,) m (NaN: not measured), for the record, and words
         for the record's flags. It must answer at once: a camera-rate closed
         loop computes in its own thread and hands its latest answer over here.
@@ -382,7 +383,8 @@ class ControlLoop:
                 answer = None
                 flags.append("feedback_error")
             if answer is not None:
-                wanted, measured_tip, more = answer
+                chosen, measured_tip, more = answer
+                wanted = wanted if chosen is None else chosen
                 flags.extend(more)
         link_ok = True
         setpoints = np.zeros(3)

@@ -56,7 +56,8 @@ def _serve(conn, rate_hz: float) -> None:
         t0 = time.perf_counter()
         try:
             tip, backbone = forward.pose(p)
-            conn.send(("pose", p, np.asarray(tip, float), np.asarray(backbone, float)))
+            # the second item keeps its type: a camera's "pose" is an 8-bit image
+            conn.send(("pose", p, np.asarray(tip, float), np.asarray(backbone)))
         except Exception as exc:  # reported to the parent, which keeps its last pose
             conn.send(("error", p, repr(exc), None))
         rest = gap - (time.perf_counter() - t0)
@@ -75,11 +76,15 @@ class PoseProcess:
 
     Args:
         forward: a picklable forward model with ``pose(pressures_pa) -> (tip, backbone)``
-            (its module must be importable from the parent's ``sys.path``).
+            (its module must be importable from the parent's ``sys.path``); anything
+            with such a ``pose`` serves (the simulated endoscope camera,
+            :mod:`softcath.app.closed_loop`, answers with its image).
         rate_hz: the most poses a second the child computes.
+        nice: the child's niceness (5: the display can wait; 0: a simulated
+            camera, which is the device's and keeps its frame rate).
     """
 
-    def __init__(self, forward, rate_hz: float = 30.0) -> None:
+    def __init__(self, forward, rate_hz: float = 30.0, nice: int = 5) -> None:
         parent_sock, child_sock = socket.socketpair()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
@@ -87,7 +92,8 @@ class PoseProcess:
         # group, and a child still importing would die of it with a traceback; the
         # parent ends this process (close), or it ends when the parent's socket closes.
         self._proc = subprocess.Popen(
-            [sys.executable, "-c", _CHILD, str(child_sock.fileno()), repr(float(rate_hz))],
+            [sys.executable, "-c", _CHILD, str(child_sock.fileno()), repr(float(rate_hz)),
+             str(int(nice))],
             pass_fds=(child_sock.fileno(),), env=env, stdin=subprocess.DEVNULL,
             process_group=0)
         child_sock.close()
@@ -177,10 +183,11 @@ class PoseProcess:
 
 
 def _child_main() -> None:
-    """Entry of the child interpreter: ``argv`` = [.., socket fd, rate]."""
+    """Entry of the child interpreter: ``argv`` = [.., socket fd, rate, niceness]."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent stops this process
     try:
-        os.nice(5)  # the display can wait; the control loop and everyone else first
+        # the display can wait (nice 5): the control loop and everyone else first
+        os.nice(int(sys.argv[3]))
     except OSError:
         pass
     _serve(Connection(int(sys.argv[1])), float(sys.argv[2]))

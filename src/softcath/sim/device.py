@@ -267,17 +267,16 @@ class SimulatedDevice:
             out.append(img)
         return tuple(out)
 
-    def view_at(self, pressures_pa, t_s: float | None = None) -> tuple:
+    def view_at(self, pressures_pa, visible: bool = True) -> tuple:
         """The camera's images of this device with its muscles at ``pressures_pa`` (Pa).
 
         For a device whose pneumatics run elsewhere (the teleoperation
         back-end, in real time): this device's mechanics and camera at the
-        pressures measured there, with no latency of its own. ``t_s`` (default:
-        the device's clock) decides whether the mark is hidden (:meth:`hide_marker`).
+        pressures measured there, with no latency of its own; ``visible=False``
+        hides the mark (what :meth:`hide_marker` does on the device's own clock).
         """
-        t = self.time_s if t_s is None else float(t_s)
         _, backbone = self.pose(pressures_pa)
-        images = self._render(backbone, self.marker_visible(t))
+        images = self._render(backbone, bool(visible))
         self._frame_index += 1
         return images
 

@@ -46,7 +46,7 @@ from ..errors import InputError
 from .camera import Camera, StereoRig
 
 __all__ = ["TrackerSettings", "MarkerObservation", "TipTracker", "front_view_tip",
-           "stereo_tip"]
+           "ray_at_height", "stereo_tip"]
 
 
 @dataclass(frozen=True)
@@ -297,11 +297,22 @@ def front_view_tip(obs: MarkerObservation, camera: Camera,
     of the camera's own depth (a few iterations: the height changes slowly
     with the point).
     """
-    o, d = camera.center, obs.ray
+    return ray_at_height(camera, obs.ray, height_m, obs.range_m, iterations)
+
+
+def ray_at_height(camera: Camera, ray, height_m: float | Callable[[np.ndarray], float],
+                  start_range_m: float, iterations: int = 3) -> np.ndarray:
+    """The front-view point (x, y) m where a ray from the camera's centre crosses the tip's
+    height: :func:`front_view_tip` for any ray (a clicked pixel's, ``camera.rays``).
+
+    With ``height_m`` a function, the fixed-point iteration starts from the
+    height at ``start_range_m`` along the ray.
+    """
+    o, d = camera.center, np.asarray(ray, float).reshape(3)
     if d[2] <= 1e-6:
-        raise InputError("the mark's ray does not go up the end-effector's axis (+z)")
+        raise InputError("the ray does not go up the end-effector's axis (+z)")
     if callable(height_m):
-        z = float(height_m(o[:2] + obs.range_m * d[:2]))
+        z = float(height_m(o[:2] + start_range_m * d[:2]))
         for _ in range(iterations):
             xy = o[:2] + d[:2] * (z - o[2]) / d[2]
             z = float(height_m(xy))

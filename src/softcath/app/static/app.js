@@ -7,6 +7,7 @@ import { View3D } from "./view3d.js";
 import { FrontView } from "./front.js";
 import { StickPad, FULL } from "./stick.js";
 import { Gauges } from "./gauges.js";
+import { CameraView } from "./camera.js";
 
 const $ = id => document.getElementById(id);
 const fmt = (v, d = 2) => (v === null || v === undefined ? "–" : v.toFixed(d));
@@ -17,6 +18,7 @@ const S = (window.softcath = {
   config: null, workspace: null, state: null, connected: false,
   fps: 0, streamHz: 0, rttMs: null, framesDrawn: 0, statesReceived: 0, frameGaps: 0,
   lastSent: null, errors: [], gamepad: null, view: null, front: null, inputDelaysMs: [],
+  cameraFrame: null, cameraImages: 0,
 });
 
 const view = (S.view = new View3D($("view3d")));
@@ -25,6 +27,11 @@ const front = (S.front = new FrontView($("front"), (x, y) => {
   send({ type: "target", x_mm: Math.round(x * 100) / 100, y_mm: Math.round(y * 100) / 100 });
 }));
 const gauges = new Gauges($("gauges"));
+// A click on the camera image: a target where the endoscopist points (pixels; the
+// server turns them into the front-view point at the model's tip height).
+const camera = (S.camera = new CameraView($("camera"), (u, v) => {
+  send({ type: "camera_target", u_px: Math.round(u * 100) / 100, v_px: Math.round(v * 100) / 100 });
+}));
 const pad = new StickPad($("stick"), $("stick-knob"), $("stick-ghost"), (x, y, ts) => pushStick(x, y, ts));
 
 // ------------------------------------------------------------------ connection
@@ -79,6 +86,11 @@ function setup(config, workspace) {
   front.setWorkspace(workspace);
   gauges.setDesign(config.design);
   $("chip-backend").textContent = `back-end: ${config.backend}`;
+  const cam = config.camera || null;
+  $("camera-panel").hidden = !cam;
+  document.querySelector("main.grid").classList.toggle("with-camera", !!cam);
+  camera.setConfig(cam);
+  if (cam) pollCamera();
   $("chip-mode").textContent = config.mode;
   const replay = config.mode === "replay";
   document.body.classList.toggle("replay-mode", replay);
@@ -121,6 +133,34 @@ async function post(path) {
   return false;
 }
 S.post = post;
+
+// The camera's image: fetched at the camera's image rate (the server keeps only the
+// newest, so a slow page skips images and never queues them).
+let cameraTimer = null;
+async function pollCamera() {
+  clearTimeout(cameraTimer);
+  const cam = S.config && S.config.camera;
+  if (!cam) return;
+  const t0 = performance.now();
+  try {
+    const r = await fetch("/api/camera.jpg", { cache: "no-store" });
+    if (r.ok) {
+      const meta = JSON.parse(r.headers.get("X-Softcath-Camera") || "{}");
+      const blob = await r.blob();
+      if (meta.frame !== S.cameraFrame) {
+        camera.setImage(await createImageBitmap(blob), meta);
+        S.cameraFrame = meta.frame;
+        S.cameraImages += 1;
+      }
+    }
+  } catch (e) { /* the banner already says when the server is gone */ }
+  cameraTimer = setTimeout(pollCamera, Math.max(10, 1000 / cam.image_hz - (performance.now() - t0)));
+}
+
+$("btn-loop").addEventListener("click", () => {
+  const on = !(S.state && S.state.servo && S.state.servo.closed_loop);
+  send({ type: "closed_loop", on });
+});
 
 $("btn-estop").addEventListener("click", () => { if (!send({ type: "estop" })) post("/api/estop"); });
 $("btn-reset").addEventListener("click", () => {
@@ -228,6 +268,18 @@ function refreshBanner() {
     text = st.vent_reason === "silence"
       ? `VENTED: no command from any page for ${S.config ? S.config.silence_s : "?"} s — press Reset to resume`
       : "E-STOP: every muscle vented — press Reset to resume";
+  } else if (st && st.servo && st.servo.error) {
+    text = `CAMERA STOPPED: ${st.servo.error} — the closed loop holds, then follows the model alone`;
+  } else if (st && st.servo && st.servo.closed_loop && st.servo.tracking === "lost") {
+    // What the controller does without the mark (docs/closed-loop.md): hold, then open loop.
+    text = st.servo.mode === "open_loop_fallback"
+      ? "TRACKING LOST — the camera does not see the tip mark: following the target on the model alone (open loop)"
+      : "TRACKING LOST — the camera does not see the tip mark: holding the last pressures";
+    cls = "warn";
+  } else if (st && st.servo && st.servo.closed_loop && st.servo.camera_slow) {
+    text = `CAMERA TOO SLOW for the closed loop (${st.servo.camera_hz.toFixed(0)} frames a second; ` +
+      "it needs 20): holding the last pressures until the frames come on time";
+    cls = "warn";
   } else if (st && st.recording && st.recording.state === "retrying") {
     text = `RECORDING STALLED: ${st.recording.error} — ${st.recording.rows_pending} steps waiting` +
       (st.recording.rows_dropped ? `, ${st.recording.rows_dropped} dropped` : "");
@@ -263,6 +315,19 @@ function showRecording(r) {
   chip.title = r.error ? `session recording: ${r.error}` : `session recording: ${r.rows_written} steps written`;
 }
 
+// The closed loop: the toggle says what a click does, the line under the image what
+// the loop is doing and where the camera sees the tip.
+function showServo(sv, measured) {
+  if (!sv) return;
+  const btn = $("btn-loop");
+  btn.textContent = sv.closed_loop ? "Open the loop" : "Close the loop";
+  btn.classList.toggle("on", sv.closed_loop);
+  const where = measured && measured[0] !== null ? `${fmt(measured[0])}, ${fmt(measured[1])} mm` : "not seen";
+  $("readout-camera").textContent =
+    `${sv.closed_loop ? "closed loop" : "open loop"} (${sv.mode.replace(/_/g, " ")}) · tracking ${sv.tracking}` +
+    ` · ${sv.camera_hz.toFixed(0)} fps · tip ${where}`;
+}
+
 // ------------------------------------------------------------------ drawing
 let dirty = false;
 let fpsCount = 0, stCount = 0, fpsT0 = performance.now(), stAt0 = 0;
@@ -286,6 +351,7 @@ function updateNumbers(st) {
   link.textContent = `link: ${st.link}`;
   link.className = "chip " + (st.link === "ok" ? "ok" : "bad");
   showRecording(st.recording);
+  showServo(st.servo, st.measured_tip_mm);
   $("btn-estop").classList.toggle("engaged", !!st.estop || !!st.estop_pending);
   refreshBanner();
   if (st.replay) {
@@ -303,6 +369,7 @@ function frame(now) {
   keyboardTick(now, shiftDown);
   view.draw();
   front.draw();
+  if (S.config && S.config.camera) camera.draw(S.state && S.state.servo);
   if (dirty && S.state) { updateNumbers(S.state); dirty = false; }
   S.framesDrawn += 1;
   fpsCount += 1;

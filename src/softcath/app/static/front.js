@@ -161,6 +161,15 @@ export class FrontView {
       ctx.beginPath(); ctx.arc(q[0], q[1], 8 * dpr, 0, 2 * Math.PI); ctx.stroke();
       ctx.setLineDash([]);
     }
+    const ms = st.measured_tip_mm;
+    if (ms && ms[0] !== null) {
+      // Where the endoscope camera sees the tip (closed loop): a green diamond.
+      const q = this.project(ms[0], ms[1]), d = 5 * dpr;
+      ctx.fillStyle = "#7be0a5";
+      ctx.beginPath();
+      ctx.moveTo(q[0], q[1] - d); ctx.lineTo(q[0] + d, q[1]); ctx.lineTo(q[0], q[1] + d); ctx.lineTo(q[0] - d, q[1]);
+      ctx.closePath(); ctx.fill();
+    }
     if (st.tip_mm && st.tip_mm[0] !== null) {
       const t = this.project(st.tip_mm[0], st.tip_mm[1]);
       ctx.strokeStyle = "#8fd3ff"; ctx.lineWidth = 2 * dpr;
