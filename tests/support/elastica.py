@@ -244,6 +244,7 @@ class TipLoad(NoForces):
 
 @numba.njit(cache=True)
 def _scale_law(shear0, bend0, dilatation, voronoi_dilatation, shear, bend):
+    """``S = S_0 e`` per element and ``B = B_0 e^3`` per Voronoi domain, in place."""
     for k in range(dilatation.shape[0]):
         for i in range(3):
             shear[i, i, k] = shear0[i, i, k] * dilatation[k]
