@@ -20,18 +20,13 @@ from softcath import PAPER_PROTOTYPE  # noqa: E402
 from softcath.app.closed_loop import ClosedLoopSpec  # noqa: E402
 from softcath.app.session import TeleopSession  # noqa: E402
 from softcath.hardware import FirstOrderBackend  # noqa: E402
-from support.app import chromium, live_server, wait_for  # noqa: E402
+from support.app import live_server  # noqa: E402
+from support.browser import Page  # noqa: E402
 
 pytestmark = pytest.mark.browser
 
 #: A loaded shared machine renders slowly; these only bound a wait, they time nothing.
 WAIT_S = 90.0
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as b:
-        yield b
 
 
 @pytest.fixture(scope="module")
@@ -47,20 +42,13 @@ def server():
 
 
 def test_close_the_loop_watch_the_camera_and_click_a_target_on_it(browser, server):
-    ctx = browser.new_context(viewport={"width": 1280, "height": 800})
-    page = ctx.new_page()
-    errors: list[str] = []
-    page.on("console", lambda m: m.type == "error" and errors.append(m.text))
-    page.on("pageerror", lambda e: errors.append(str(e)))
+    tab = Page(browser, server.url)
+    page = tab.page
 
     def wait(expr):
-        return wait_for(lambda: page.evaluate(f"() => !!({expr})"), WAIT_S)
-
-    def state():
-        return page.evaluate("window.softcath.state")
+        return tab.wait(expr, timeout=WAIT_S)
 
     try:
-        page.goto(server.url)
         wait("window.softcath.config && window.softcath.config.camera && "
              "window.softcath.state && window.softcath.state.servo")
         assert page.locator("#camera-panel").is_visible()
@@ -97,12 +85,15 @@ def test_close_the_loop_watch_the_camera_and_click_a_target_on_it(browser, serve
         server.session.servo.hide_marker(2.0)
         wait("window.softcath.state.servo.tracking === 'lost'")
         wait("document.getElementById('banner').textContent.startsWith('TRACKING LOST')")
-        assert "tracking_lost" in state()["flags"]
+        assert "tracking_lost" in tab.state()["flags"]
         wait("window.softcath.state.servo.tracking === 'ok'")
         # opened again with the toggle
         page.click("#btn-loop")
         wait("window.softcath.state.servo.closed_loop === false")
-        assert errors == []  # includes any content-security-policy violation
+        assert tab.console_errors == []  # includes any content-security-policy violation
+        port = server.port
+        assert all(u.startswith(f"http://127.0.0.1:{port}/") or u.startswith(
+            f"ws://127.0.0.1:{port}/") or u.startswith("data:") for u in tab.requests)
     finally:
-        ctx.close()
+        tab.close()
         httpx.post(server.url + "api/closed-loop", json={"on": False})
