@@ -64,7 +64,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import InputError, check_range
-from ..units import MM
+from ..units import MM, MS
 
 __all__ = ["ClosedLoopSpec", "CameraServo", "EndoscopeView", "DEFAULT_CAMERA_FPS",
            "DEFAULT_IMAGE_HZ"]
@@ -400,7 +400,7 @@ class CameraServo:
         if obs is not None:
             with contextlib.suppress(InputError):
                 measured = front_view_tip(obs, self.camera, self.controller.height_at)
-        track_ms = (time.perf_counter() - c0) * 1e3
+        track_ms = (time.perf_counter() - c0) / MS
         rec = self.loop.latest()
         estopped = bool(rec is not None and rec.estop)
         with self._lock:
