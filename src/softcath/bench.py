@@ -73,7 +73,7 @@ def machine_info() -> dict[str, Any]:
 #: before a run has been timed here. Afterwards the last run's times
 #: (:func:`group_estimates`) are used.
 TYPICAL_S: dict[str, float] = {"mpam": 7, "fk": 137, "fk_rod": 60, "ik": 19, "loop": 110,
-                               "sweep": 38, "hil": 36, "vision": 208, "app": 75,
+                               "sweep": 38, "hil": 36, "vision": 208, "app": 110,
                                "servo": 150}
 
 _TIMES_FILE = "bench-times.json"

@@ -20,7 +20,11 @@ with the loop's own counters (``/api/stats``), what each attack costs it:
 - ``app_keepalive_get_p50_ms``: ``GET /api/state`` on one keep-alive
   connection, median of 200 (``TCP_NODELAY``: no 40 ms delayed-ACK wait);
 - ``app_idle_missed_ticks``: the same window as the flood with nothing sent,
-  to tell the machine's own noise from the attack's cost.
+  to tell the machine's own noise from the attack's cost;
+- ``app_closed_loop_missed_ticks`` (and ``..._ticks``, ``..._camera_hz``,
+  ``..._images_per_s``, ``..._track_ms_p50``): ``softcath teleop
+  --closed-loop``, the target moved every second while a page's worth of
+  camera images (12 a second) is fetched (:func:`closed_loop`).
 
 All timing is wall clock on a shared machine: docs/performance.md gives the
 figures with the machine and date and the issue's figures from before.
@@ -40,7 +44,8 @@ from typing import Any
 
 from ..units import MS
 
-__all__ = ["run", "TeleopServer", "flood", "send_large_body", "keepalive_get_ms"]
+__all__ = ["run", "TeleopServer", "flood", "send_large_body", "keepalive_get_ms",
+           "closed_loop"]
 
 
 class TeleopServer:
@@ -297,7 +302,51 @@ def run(flood_s: float = 5.0, flood_rate: float = 750.0,
         out["app_flood_estop_seen_ms"] = round(probe.get("seen_ms", float("nan")), 2)
         srv.request("POST", "/api/reset")
         out["app_keepalive_get_p50_ms"] = round(keepalive_get_ms(srv), 3)
+    out.update(closed_loop(flood_s, teleop_args))
     return out
+
+
+def closed_loop(seconds: float = 5.0, teleop_args: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The loop's missed ticks with the closed loop on the camera (module docstring)."""
+    import math
+
+    with TeleopServer("--silence-s", "60", "--closed-loop", *teleop_args) as srv:
+        wait_ready(srv)
+        deadline = time.monotonic() + 120.0
+        while srv.request("GET", "/api/camera.jpg")[0] != 200:
+            if time.monotonic() > deadline:
+                raise RuntimeError("the camera sent no image")
+            time.sleep(0.1)
+        time.sleep(1.0)  # let start-up settle
+        stop = threading.Event()
+        images = [0]
+
+        def page() -> None:  # what the page fetches
+            while not stop.is_set():
+                with contextlib.suppress(OSError, ConnectionError):
+                    if srv.request("GET", "/api/camera.jpg")[0] == 200:
+                        images[0] += 1
+                stop.wait(1 / 12)
+
+        def steer() -> None:
+            for k in range(max(1, round(seconds))):
+                a = 0.7 * k
+                body = json.dumps({"x_mm": 8 * math.cos(a), "y_mm": 8 * math.sin(a)})
+                srv.request("POST", "/api/target", body.encode())
+                time.sleep(1.0)
+
+        fetcher = threading.Thread(target=page, daemon=True)
+        fetcher.start()
+        t0 = time.monotonic()
+        ticks, missed, _ = _missed_during(srv, steer)
+        elapsed = time.monotonic() - t0
+        stop.set()
+        fetcher.join(5)
+        cam = srv.get_json("/api/stats")["session"]["camera"]
+    return {"app_closed_loop_ticks": ticks, "app_closed_loop_missed_ticks": missed,
+            "app_closed_loop_camera_hz": cam["camera_hz"],
+            "app_closed_loop_images_per_s": round(images[0] / elapsed, 2),
+            "app_closed_loop_track_ms_p50": cam["track_ms_p50"]}
 
 
 if __name__ == "__main__":  # pragma: no cover - python -m softcath.app.bench [FLOOD_S]
