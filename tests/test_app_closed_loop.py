@@ -200,3 +200,17 @@ def test_closing_the_loop_hands_over_the_setpoints_and_removes_the_models_error(
     # docs/closed-loop.md: several mm open loop on a 15 % device, <= 0.3 mm closed
     assert open_error >= 1e-3
     assert closed_error <= 0.3e-3 and closed_error * 10 <= open_error
+
+
+def test_after_a_vent_the_controller_starts_from_the_centre_not_the_old_target():
+    from softcath.control.servo import ServoController
+    from support.loop import shared_solver
+
+    ctl = ServoController(PAPER_PROTOTYPE, solver=shared_solver())
+    # taken over vented, with a target of before the vent still in hand
+    ctl.start_from(np.zeros(3), [9e-3, 2e-3])
+    np.testing.assert_array_equal(ctl.reference, [0.0, 0.0])
+    # taken over at the model's own pressures of a point: the reference is that point
+    ik = ctl.solver.solve(np.array([5e-3, -2e-3]), "model", predict="tables")
+    ctl.start_from(ik.pressures_pa, [5e-3, -2e-3])
+    np.testing.assert_allclose(ctl.reference, [5e-3, -2e-3], atol=2e-5)

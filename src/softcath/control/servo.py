@@ -334,8 +334,10 @@ class ServoController:
         For closing the loop on a running device (the teleoperation page's
         toggle): the controller starts from rest (:meth:`reset`) but with the
         set-points it takes over, so its first update holds them and the rate
-        limit counts from them; the reference starts at the target, not at
-        the centre.
+        limit counts from them. The reference starts where the model puts the
+        tip at those set-points (at the target, for the model's own pressures
+        of it) and is led from there to the target as any new target is: after
+        a vent it starts at the centre, never at a target set before the vent.
         """
         self.reset()
         p = np.clip(check_finite("pressures", pressures_pa, "Pa").reshape(3), 0.0,
@@ -344,7 +346,8 @@ class ServoController:
         self.safe_pressures = p.copy()
         self._lagged = p.copy()
         self.set_target(target_m)
-        self.reference = self.target.copy()
+        self.reference = np.asarray(self.model_xy(p), float).reshape(2).copy() \
+            if np.any(p > 0) else np.zeros(2)
 
     def target_at(self, time_s: float | None) -> np.ndarray:
         """The reference in force at ``time_s`` (for a measurement of a frame exposed then)."""
