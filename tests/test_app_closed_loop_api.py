@@ -102,17 +102,32 @@ def test_close_the_loop_click_a_target_lose_the_mark_and_open_it_again(live):
     # the controller chooses the set-points (that it takes the tip there is
     # test_app_closed_loop.py's, in simulated time: here the frame rate is the machine's)
     wait_for(lambda: any(f.startswith("servo_") for f in state(c)["flags"]), WAIT_S)
+    # the E-stop overrides the controller: nothing but zeros while it stands
+    assert c.post("/api/estop").status_code == 200
+    st = wait_for(lambda: (s := state(c))["estop"] and s, WAIT_S)
+    assert st["pressures_kpa"] == [0.0, 0.0, 0.0] and st["sent_kpa"] == [0.0, 0.0, 0.0]
+    f0 = st["servo"]["frames"]
+    wait_for(lambda: state(c)["servo"]["frames"] >= f0 + 3, WAIT_S)
+    assert state(c)["sent_kpa"] == [0.0, 0.0, 0.0]
+    assert c.post("/api/reset").status_code == 200  # the target back at the centre
+    wait_for(lambda: not state(c)["estop"], WAIT_S)
+    assert state(c)["servo"]["closed_loop"] is True  # still closed, from the vented muscles
+    assert c.post("/api/camera/target", json={"u_px": u, "v_px": v}).status_code == 200
+    wait_for(lambda: state(c)["measured_tip_mm"][0] is not None, WAIT_S)
     # the mark hidden: the page and the record say so, the set-points hold
     session.servo.hide_marker(3.0)
     st = wait_for(lambda: (s := state(c))["servo"]["tracking"] == "lost" and s, WAIT_S)
     assert "tracking_lost" in st["flags"] and st["measured_tip_mm"] == [None, None]
     assert st["servo"]["mode"] == "hold"
-    held = st["sent_kpa"]
+    # it goes to the last set-points it sent while it saw the tip (within its rate limit,
+    # at most 0.2 s for 827 kPa) and stays there
     f0 = st["servo"]["frames"]
-    wait_for(lambda: state(c)["servo"]["frames"] >= f0 + 5, WAIT_S)
+    wait_for(lambda: state(c)["servo"]["frames"] >= f0 + 8, WAIT_S)
+    held = state(c)
+    wait_for(lambda: state(c)["servo"]["frames"] >= held["servo"]["frames"] + 4, WAIT_S)
     later = state(c)
-    if later["servo"]["tracking"] == "lost":
-        assert later["sent_kpa"] == held
+    if later["servo"]["tracking"] == "lost" and held["servo"]["tracking"] == "lost":
+        assert later["sent_kpa"] == held["sent_kpa"]
     # seen again: back to closed loop
     wait_for(lambda: state(c)["servo"]["tracking"] == "ok", WAIT_S)
     # opened: the inverse kinematics' own set-points at once
