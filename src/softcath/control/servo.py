@@ -123,7 +123,9 @@ class ServoSettings:
     #: model's motion still to come from the set-points already sent, through a
     #: first-order lag of ``lag_s`` for the pneumatics
     predictor: bool = True
-    #: the pneumatics' time constant the predictor assumes, s (docs/hardware.md: ~50 ms)
+    #: the pneumatics' time constant the predictor assumes, s (a first-order lag, docs/
+    #: hardware.md: ~50 ms; the firmware's pressure controller follows the rate-limited
+    #: set-points within a frame: softcath.sim.closed_loop.servo_settings)
     lag_s: float = 0.05
     #: "none", "rls" or "onset" (module docstring)
     correction: str = "onset"
