@@ -198,3 +198,53 @@ def test_jacobian_matches_finite_differences_of_the_model(solver):
         fd = (ctl.model_xy(p + dp) - ctl.model_xy(p - dp)) / 2.0 * 1e3  # mm per kPa
         assert np.allclose(J[:, col], fd, rtol=1e-2, atol=1e-4)
     assert ctl.jacobian_mm_per_kpa([500e3, 0, 0]) is None
+
+
+def _shifted_device(ctl: ServoController, shift_pa: float, lag_s: float = 0.05):
+    """A device whose muscles at p bend the backbone as the model's do at p + shift (the
+    onset correction's own one-parameter picture: a device whose MPAM curve begins earlier,
+    shift > 0, or later), behind a first-order lag of 50 ms."""
+    low = ctl.solver.surface.low_pa
+    state = {"p": np.zeros(3)}
+
+    def tip(p_set):
+        state["p"] = p_set + (state["p"] - p_set) * np.exp(-DT / lag_s)
+        p = state["p"]
+        q = np.where(p > 1.0, np.minimum(p + shift_pa, PAPER_SCHEME.max_pressure), 0.0)
+        return ctl.model_xy(np.where(q >= low, q, 0.0))
+
+    return tip
+
+
+@pytest.mark.parametrize("shift_kpa", [60.0, -60.0])
+def test_the_onset_shift_is_found_and_the_loop_converges(solver, shift_kpa):
+    target = np.array([6e-3, -4e-3])
+    ctl = ServoController(PAPER_SCHEME, solver=solver)
+    ctl.set_target(target)
+    dev = _shifted_device(ctl, shift_kpa * 1e3)
+    cmds = _run(ctl, dev, 150)
+    # the device is exactly the corrected model, without noise: its shift is found
+    assert abs(ctl.onset_shift_pa - shift_kpa * 1e3) < 1e3
+    assert cmds[-1].onset_shift_pa == ctl.onset_shift_pa
+    assert _settle_error(dev, cmds, target) < 1e-5
+    # and the set-points are the model's pressures less it
+    ff = solver.solve(cmds[-1].aim_m, "model", predict="none").pressures_pa
+    assert np.allclose(cmds[-1].pressures_pa, np.where(ff > 0, ff - ctl.onset_shift_pa, 0),
+                       atol=1.0)
+    # open loop (nothing learned) the same device is mm off
+    ol = ServoController(PAPER_SCHEME, solver=solver, closed_loop=False)
+    ol.set_target(target)
+    ol_dev = _shifted_device(ol, shift_kpa * 1e3)
+    assert _settle_error(ol_dev, _run(ol, ol_dev, 150), target) > 1e-3
+    assert ol.onset_shift_pa == 0.0
+
+
+def test_the_onset_estimate_stands_still_while_the_aim_is_clamped(solver):
+    ctl = ServoController(PAPER_SCHEME, solver=solver)
+    ctl.set_target([0.0, -25e-3])  # beyond the model's workspace
+    dev = _shifted_device(ctl, -60e3)
+    cmds = _run(ctl, dev, 200)
+    assert all(c.clamped for c in cmds[-100:])
+    shifts = [c.onset_shift_pa for c in cmds[-100:]]
+    assert max(shifts) == min(shifts)
+    assert abs(shifts[-1]) <= ctl.settings.onset_limit_kpa * 1e3

@@ -252,9 +252,10 @@ class _OnsetShift:
         self.grid = np.linspace(-limit_pa, limit_pa, 27)
         self.count = 0
 
-    def update(self, measured_m: np.ndarray, expected: Callable[[float], np.ndarray]) -> None:
-        """One measurement of the tip, and the model's tip as a function of the shift."""
-        miss = np.array([np.linalg.norm(expected(float(s)) - measured_m) for s in self.grid])
+    def update(self, measured_m: np.ndarray,
+               expected: Callable[[np.ndarray], np.ndarray]) -> None:
+        """One measurement of the tip, and the model's tips (n, 2) at n shifts (n,)."""
+        miss = np.linalg.norm(expected(self.grid) - measured_m, axis=1)
         k = int(np.argmin(miss))
         if k in (0, len(self.grid) - 1):
             best = float(self.grid[k])
@@ -264,7 +265,8 @@ class _OnsetShift:
             step = self.grid[1] - self.grid[0]
             best = float(self.grid[k] + (0.5 * (a - c) / den * step if den > 0 else 0.0))
         h = 5e3
-        slope = np.linalg.norm(expected(best + h) - expected(best - h)) / (2 * h)  # m/Pa
+        up, down = expected(np.array([best + h, best - h]))
+        slope = np.linalg.norm(up - down) / (2 * h)  # m/Pa
         if slope * h < 1e-6:
             return  # no muscle where its curve bends: the measurement says nothing of s
         self.var += self.drift_var
@@ -407,10 +409,21 @@ class ServoController:
         q = np.where(q >= self.solver.surface.low_pa, q, 0.0)
         return self.model_xy(q)
 
+    def _corrected_many(self, pressures_pa, shifts_pa: np.ndarray) -> np.ndarray:
+        """:meth:`corrected_xy` at one set of pressures for many shifts, (n, 2), in one call
+        of the pair tables."""
+        p = np.asarray(pressures_pa, float)
+        q = np.where(p > 0, np.minimum(p + np.asarray(shifts_pa, float)[:, None],
+                                       self.design.max_pressure), 0.0)
+        q = np.where(q >= self.solver.surface.low_pa, q, 0.0)
+        if np.any(np.count_nonzero(q, axis=1) > 2):  # beyond the tables: one by one
+            return np.array([self.model_xy(row) for row in q])
+        return np.asarray(self.solver.surface.tips(q))[:, :2]
+
     def _learn_onset(self, measured: np.ndarray, seen_at: float) -> None:
         """One step of the onset filter on a measurement of a frame exposed at ``seen_at``."""
         then = self._lagged_at(seen_at)
-        self._onset.update(measured, lambda s: self.corrected_xy(then, s))
+        self._onset.update(measured, lambda shifts: self._corrected_many(then, shifts))
 
     def jacobian_mm_per_kpa(self, pressures_pa) -> np.ndarray | None:
         """d(front-view tip, mm) / d(pressure, kPa) of the model's two active muscles (2x2).
