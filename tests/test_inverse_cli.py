@@ -23,10 +23,11 @@ from support.inverse import fake_solver
 @pytest.fixture(autouse=True)
 def fake(monkeypatch):
     solver = fake_solver()
-    # Without --design the paper model runs on the paper_scheme preset, the rod on
-    # paper_prototype: the stand-in answers for both.
+    # Without --design the paper model runs on the paper_scheme preset, the rod (the
+    # default model) on paper_prototype: the stand-in answers for both models.
     for design in (PAPER_PROTOTYPE, PAPER_SCHEME):
         monkeypatch.setitem(solve_mod._SOLVERS, design_key(design), solver)
+        monkeypatch.setitem(solve_mod._SOLVERS, design_key(design, model="rod"), solver)
     return solver
 
 

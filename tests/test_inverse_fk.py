@@ -150,8 +150,8 @@ def test_circle_pressures_change_continuously(solver):
 
 
 def test_command_line_end_to_end():
-    proc = subprocess.run([sys.executable, "-m", "softcath.cli", "ik", "--target-mm", "6", "-4",
-                           "--design", "paper_scheme", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "softcath.cli", "ik", "--model", "paper",
+                           "--target-mm", "6", "-4", "--design", "paper_scheme", "--json"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     d = json.loads(proc.stdout)

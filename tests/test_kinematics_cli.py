@@ -1,7 +1,9 @@
 """``softcath fk`` and ``softcath workspace``: JSON fields, tables, plots and bad input.
 
 The MPAM model is replaced by test_kinematics.table1_contraction (a test double
-through Table 1's two points) so that these tests check the command alone.
+through Table 1's two points) so that these tests check the command alone; the
+backbone model is the paper's scheme (``--model paper``), which that double
+feeds (the rod's commands are tested in test_rod.py).
 """
 
 import json
@@ -21,7 +23,7 @@ def _table1_mpam(monkeypatch):
 
 
 def run_json(capsys, *args):
-    assert main([*args, "--json"]) == 0
+    assert main([*args, "--model", "paper", "--json"]) == 0
     return json.loads(capsys.readouterr().out)
 
 
@@ -59,7 +61,7 @@ def test_fk_two_muscles_and_segments(capsys):
 def test_fk_table_and_plot(capsys, tmp_path):
     need("plot")
     out = tmp_path / "pose.png"
-    assert main(["fk", "--pressure-kpa", "G=551.6", "--plot", str(out)]) == 0
+    assert main(["fk", "--model", "paper", "--pressure-kpa", "G=551.6", "--plot", str(out)]) == 0
     text = capsys.readouterr().out
     assert "deflection (mm)" in text and "MPAM G at 551.6 kPa" in text
     assert out.stat().st_size > 10_000
@@ -80,7 +82,7 @@ def test_fk_four_bar_method(capsys):
     (["--pressure-kpa", "R=100", "--segments", "0"], "segments"),
 ])
 def test_fk_bad_input_exit_2(capsys, args, words):
-    assert main(["fk", *args]) == 2
+    assert main(["fk", "--model", "paper", *args]) == 2
     captured = capsys.readouterr()
     assert captured.out == ""
     assert captured.err.count("\n") == 1 and words in captured.err
@@ -99,5 +101,5 @@ def test_workspace_json_and_plot(capsys, tmp_path):
 
 
 def test_workspace_bad_samples(capsys):
-    assert main(["workspace", "--samples", "1"]) == 2
+    assert main(["workspace", "--model", "paper", "--samples", "1"]) == 2
     assert "samples" in capsys.readouterr().err

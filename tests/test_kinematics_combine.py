@@ -290,7 +290,8 @@ def test_bad_combine():
 def test_fk_combine_flag(capsys, monkeypatch):
     monkeypatch.setattr(equilibrium, "default_contraction",
                         lambda design, method="fast", model="improved": table1_contraction)
-    args = ["fk", "--pressure-kpa", "G=827", "--pressure-kpa", "B=827", "--json"]
+    args = ["fk", "--model", "paper", "--pressure-kpa", "G=827", "--pressure-kpa", "B=827",
+            "--json"]
     assert main(args) == 0
     moment = json.loads(capsys.readouterr().out)
     assert main([*args, "--combine", "paper"]) == 0
@@ -303,5 +304,5 @@ def test_fk_combine_flag(capsys, monkeypatch):
     with pytest.raises(SystemExit) as stop:  # argparse's choices
         main(["fk", "--pressure-kpa", "R=100", "--combine", "sum"])
     assert stop.value.code == 2 and "combine" in capsys.readouterr().err
-    assert main(["workspace", "--samples", "3", "--combine", "paper"]) == 0
+    assert main(["workspace", "--model", "paper", "--samples", "3", "--combine", "paper"]) == 0
     assert "paper" in capsys.readouterr().out

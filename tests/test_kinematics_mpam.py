@@ -107,7 +107,8 @@ def test_workspace_with_mpam():
 
 
 def test_fk_command_table1(capsys):
-    assert main(["fk", "--pressure-kpa", "R=689.4", "--design", "paper_scheme", "--json"]) == 0
+    assert main(["fk", "--model", "paper", "--pressure-kpa", "R=689.4", "--design",
+                 "paper_scheme", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     rows = data["muscles"]["R"]["iterations"]
     assert rows[0]["deflection_mm"] == pytest.approx(22.8, rel=0.10)

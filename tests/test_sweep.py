@@ -263,7 +263,7 @@ def test_command_json_and_file(tmp_path, capsys):
     out = tmp_path / "s.sqlite"
     code = main(["sweep", "--grid", "muscle_offset_mm=4:5:2", "--random",
                  "braid_angle_deg=30:40", "--samples", "2", "--pressures", "12", "--mpam-model",
-                 MODEL, "--workers", "1", "--out", str(out), "--json"])
+                 MODEL, "--model", "paper", "--workers", "1", "--out", str(out), "--json"])
     captured = capsys.readouterr()
     assert code == 0
     d = json.loads(captured.out)
@@ -277,7 +277,7 @@ def test_command_json_and_file(tmp_path, capsys):
 
 def test_command_text_and_parameter_list(capsys):
     assert main(["sweep", "--grid", "segments=10,20", "--pressures", "8", "--mpam-model", MODEL,
-                 "--workers", "1", "--no-progress"]) == 0
+                 "--model", "paper", "--workers", "1", "--no-progress"]) == 0
     captured = capsys.readouterr()
     assert "largest workspace_area_mm2" in captured.out and captured.err == ""
     assert main(["sweep", "--list-parameters"]) == 0
@@ -293,7 +293,7 @@ def test_command_text_and_parameter_list(capsys):
     (["--mpam-model", "nope"], "unknown MPAM model 'nope'"),
 ])
 def test_command_bad_input(capsys, args, message):
-    code = main(["sweep", "--pressures", "5", "--workers", "1", *args])
+    code = main(["sweep", "--model", "paper", "--pressures", "5", "--workers", "1", *args])
     captured = capsys.readouterr()
     assert code == 2 and captured.out == ""
     assert message in captured.err and captured.err.count("\n") == 1

@@ -72,7 +72,7 @@ def machine_info() -> dict[str, Any]:
 #: (2026-12-16, one process per group; servo on a quiet machine): the first estimate
 #: before a run has been timed here. Afterwards the last run's times
 #: (:func:`group_estimates`) are used.
-TYPICAL_S: dict[str, float] = {"mpam": 7, "fk": 137, "fk_rod": 60, "ik": 19, "loop": 110,
+TYPICAL_S: dict[str, float] = {"mpam": 7, "fk": 137, "fk_rod": 90, "ik": 19, "loop": 110,
                                "sweep": 38, "hil": 36, "vision": 208, "app": 110,
                                "servo": 150}
 

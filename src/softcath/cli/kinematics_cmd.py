@@ -10,7 +10,7 @@ import argparse
 
 import numpy as np
 
-from ..design import MUSCLE_NAMES
+from ..design import MAX_SEGMENTS, MUSCLE_NAMES
 from ..errors import InputError
 from ..units import KPA, MM
 from ._common import (
@@ -62,8 +62,11 @@ def _fk(args: argparse.Namespace) -> Output:
     design = load_design_arg(args)
     p_kpa = _pressures_arg(args, design)
     segments = args.segments
-    if segments is not None and segments < 1:
-        raise InputError(f"--segments must be a whole number >= 1, got {segments}")
+    if segments is not None and not 1 <= segments <= MAX_SEGMENTS:
+        # Bounded for every model: the rod draws segments + 1 nodes, the paper solves
+        # that many segments (10^8 once allocated until the process died).
+        raise InputError(f"--segments = {segments} is out of range; allowed whole numbers "
+                         f"[1, {MAX_SEGMENTS}]")
     force = _tip_force_arg(args)
     if args.model == "rod":
         model = get_backbone_model("rod", elements=segments, nodes=None if segments is None

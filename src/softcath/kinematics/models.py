@@ -84,7 +84,7 @@ register_backbone_model("paper", "softcath.kinematics.paper_model:PaperModel")
 BACKBONE_MODELS: Sequence[str] = NamesView(backbone_model_names)
 
 #: The model used when none is named; docs/kinematics.md says why.
-DEFAULT_BACKBONE = "paper"
+DEFAULT_BACKBONE = "rod"
 
 
 def get_backbone_model(name: str = DEFAULT_BACKBONE, **options) -> BackboneModel:

@@ -16,9 +16,12 @@
 
 The MPAM law is the ideal braid (closed form, energy-consistent): the table's
 evaluation costs the same for any law, while its build time and accuracy
-depend on the law (the braid-energy law, solved point by point and with a
-kink at its critical pressure, takes minutes to tabulate and reaches
-0.057 mm; docs/kinematics.md section 4); ``law=`` names another.
+depend on the law; ``law=`` names another. The physical preset's own law
+(``design.muscle.law``, braid-energy for ``paper_prototype``: solved point by
+point, with corners in pressure) is measured beside it with the keys
+``fk_rod_physical_reference_ms``, ``fk_rod_physical_table_build_s`` (a build
+from nothing, not the disk cache), ``fk_rod_physical_table_points`` and
+``fk_rod_physical_fast_max_error_mm`` (the same 2,000 triples).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
     from .rod import arc_pose, solve_rod, solve_uniform
     from .rod_fast import RodTable
 
+    physical = design
     design = design.replace(muscle=design.muscle.replace(law=law))
     p = [689.4e3, 0.0, 0.0]
     ref, wrench, uni = [], [], []
@@ -66,7 +70,20 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
     exact = solve_uniform(design, pts)
     _, _, tips, _, _ = arc_pose(design, exact.curvature, exact.strain, nodes=2)
     err = float(np.max(np.linalg.norm(table.tips(pts) - tips, axis=-1)))
+    phys_ref = [timeit_us(lambda: solve_rod(physical, p), min_time=0.0, repeat=3)
+                for _ in range(3)]
+    t0 = time.perf_counter()
+    phys_table = RodTable(physical)
+    phys_build_s = time.perf_counter() - t0
+    exact = solve_uniform(physical, pts)
+    _, _, tips, _, _ = arc_pose(physical, exact.curvature, exact.strain, nodes=2)
+    phys_err = float(np.max(np.linalg.norm(phys_table.tips(pts) - tips, axis=-1)))
     return {
+        "fk_rod_physical_law": physical.muscle.law,
+        "fk_rod_physical_reference_ms": float(np.median(phys_ref)) / 1e3,
+        "fk_rod_physical_table_build_s": phys_build_s,
+        "fk_rod_physical_table_points": phys_table.points,
+        "fk_rod_physical_fast_max_error_mm": phys_err * 1e3,
         "fk_rod_reference_ms": float(np.median(ref)) / 1e3,
         "fk_rod_wrench_ms": float(np.median(wrench)) / 1e3,
         "fk_rod_uniform_ms": float(np.median(uni)) / 1e3,

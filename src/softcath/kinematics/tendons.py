@@ -39,6 +39,7 @@ class TendonLaw:
         self.model = mpam.get_model(model)
         self.rest_length = muscle.length
         self.longest = self._longest_length()
+        self._recent: dict[bytes, np.ndarray] = {}
 
     def _longest_length(self) -> float:
         """The longest length the law's ``force`` accepts (bisection on its range check)."""
@@ -63,6 +64,20 @@ class TendonLaw:
     def free_length(self, pressures_pa) -> np.ndarray:
         """Length (m) of the unloaded muscle at each pressure: ``l_m - contraction(P, 0)``."""
         p = np.asarray(pressures_pa, dtype=float)
+        if p.size <= 3:
+            # One solve's triple, asked again by every solve at those pressures (the
+            # blocked tip force's secant steps): the law's own solve, remembered.
+            key = p.tobytes() + bytes([p.ndim])
+            hit = self._recent.get(key)
+            if hit is None:
+                hit = self._free(p)
+                if len(self._recent) >= 64:
+                    self._recent.pop(next(iter(self._recent)))
+                self._recent[key] = hit
+            return hit.copy()
+        return self._free(p)
+
+    def _free(self, p: np.ndarray) -> np.ndarray:
         # A grid repeats few pressures many times (a table's nodes): solve each once.
         values, where = np.unique(p, return_inverse=True)
         free = self.rest_length - np.asarray(self.model.contraction(self.muscle, values, 0.0),

@@ -108,6 +108,13 @@ def single_muscle_curve(design: EndEffectorDesign, muscle_index: int, pressures_
 MAX_SAMPLES = 400
 
 
+def _check_samples(samples) -> None:
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
+            or not 2 <= samples <= MAX_SAMPLES:
+        raise InputError(f"samples = {samples!r} pressures per axis is out of range; allowed "
+                         f"whole numbers [2, {MAX_SAMPLES}] (3 x samples^2 poses)")
+
+
 def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fast",
               contraction: eq.ContractionFn | None = None,
               max_pressure_pa: float | None = None,
@@ -120,10 +127,7 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
     """
     check_choice("method", method, ps.POSE_METHODS)
     check_choice("combine", combine, ps.COMBINE_METHODS)
-    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) \
-            or not 2 <= samples <= MAX_SAMPLES:
-        raise InputError(f"samples = {samples!r} pressures per axis is out of range; allowed "
-                         f"whole numbers [2, {MAX_SAMPLES}] (3 x samples^2 poses)")
+    _check_samples(samples)
     pmax = design.max_pressure if max_pressure_pa is None else float(max_pressure_pa)
     if not (np.isfinite(pmax) and 0 < pmax <= design.max_pressure):
         raise InputError(f"max pressure = {pmax / 1e3:.6g} kPa is out of range; allowed "
@@ -195,8 +199,7 @@ def model_workspace(design: EndEffectorDesign, model, *, samples: int = 58,
     the model's fast ``tips``; ``A_i`` and ``e_i`` from each muscle alone at
     ``p_max``; the single-muscle curve (Fig. 20) of muscle R.
     """
-    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 2:
-        raise InputError(f"samples must be a whole number >= 2, got {samples!r}")
+    _check_samples(samples)
     pmax = design.max_pressure if max_pressure_pa is None else float(max_pressure_pa)
     if not (np.isfinite(pmax) and 0 < pmax <= design.max_pressure):
         raise InputError(f"max pressure = {pmax / 1e3:.6g} kPa is out of range; allowed "
