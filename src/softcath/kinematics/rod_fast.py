@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import math
 import time
-from bisect import bisect_right
 from collections.abc import Callable
 from functools import lru_cache
 
@@ -105,6 +104,12 @@ class RodTable:
         self._flat3 = np.ascontiguousarray(self._flat[:, :3])
         self._py = self.values.tolist()
         self._nodes = nodes.tolist()
+        # A locator over steps no wider than the narrowest cell: the cell of p is the
+        # locator's at floor(p / step) or the next one (one look-up, one comparison).
+        self._step = float(np.min(np.diff(nodes)))
+        cells = np.arange(int(math.ceil(self.pmax / self._step)) + 2) * self._step
+        self._loc = np.clip(np.searchsorted(nodes, cells, side="right") - 1, 0, self.points - 2)
+        self._loc_py = self._loc.tolist()
         self.l0 = design.backbone_length
         self.link = design.tip_link_length
 
@@ -136,8 +141,14 @@ class RodTable:
             self.check_pressures = p
 
     # ----------------------------------------------------------------- interpolation
+    def _cell(self, p: np.ndarray) -> np.ndarray:
+        """Index of the cell of each pressure (clipped to the table)."""
+        k = np.clip((p * (1.0 / self._step)).astype(np.int64), 0, self._loc.size - 1)
+        i = self._loc[k]
+        return np.minimum(i + (p >= self.nodes[i + 1]), self.points - 2)
+
     def _weights(self, p: np.ndarray):
-        i = np.clip(np.searchsorted(self.nodes, p, side="right") - 1, 0, self.points - 2)
+        i = self._cell(p)
         lo = self.nodes[i]
         return i, np.clip((p - lo) / (self.nodes[i + 1] - lo), 0.0, 1.0)
 
@@ -174,10 +185,14 @@ class RodTable:
 
     def _scalar(self, pressures_pa, columns: int = 6) -> list[float]:
         pr, pg, pb = pressures_pa
-        nodes, n = self._nodes, self.points - 2
-        i = min(max(bisect_right(nodes, pr) - 1, 0), n)
-        j = min(max(bisect_right(nodes, pg) - 1, 0), n)
-        k = min(max(bisect_right(nodes, pb) - 1, 0), n)
+        nodes, n, loc, step, last = self._nodes, self.points - 2, self._loc_py, self._step, \
+            len(self._loc_py) - 1
+        i = loc[min(max(int(pr / step), 0), last)]
+        i = min(i + (pr >= nodes[i + 1]), n)
+        j = loc[min(max(int(pg / step), 0), last)]
+        j = min(j + (pg >= nodes[j + 1]), n)
+        k = loc[min(max(int(pb / step), 0), last)]
+        k = min(k + (pb >= nodes[k + 1]), n)
         tx = (pr - nodes[i]) / (nodes[i + 1] - nodes[i])
         ty = (pg - nodes[j]) / (nodes[j + 1] - nodes[j])
         tz = (pb - nodes[k]) / (nodes[k + 1] - nodes[k])
