@@ -270,6 +270,14 @@ def test_fk_cli_rod_and_paper(capsys, tmp_path):
     assert main(["fk", "--model", "paper", "--pressure-kpa", "R=500",
                  "--tip-force-n", "0.1", "0", "0"]) == 2
     assert "needs --model rod" in capsys.readouterr().err
+    # the paper scheme's own options are refused on the rod (the default), not ignored
+    for cmd in (["fk", "--pressure-kpa", "R=500"], ["workspace", "--samples", "3"]):
+        assert main([*cmd, "--combine", "paper"]) == 2
+        err = capsys.readouterr().err
+        assert "--combine belong to the paper's scheme; add --model paper" in err
+        assert err.count("\n") == 1
+    assert main(["fk", "--pressure-kpa", "R=500", "--method", "four-bar"]) == 2
+    assert "add --model paper" in capsys.readouterr().err
 
 
 class _StraightModel:

@@ -55,6 +55,17 @@ def _muscle_fields(design, pose, p_kpa) -> dict:
             for k, name in enumerate(MUSCLE_NAMES)}
 
 
+def _paper_options(args) -> tuple[str, str]:
+    """``--method`` and ``--combine``, the paper scheme's own options (refused on the rod)."""
+    from ..kinematics.pose import DEFAULT_COMBINE
+
+    given = [f"--{n}" for n in ("method", "combine") if getattr(args, n) is not None]
+    if given and args.model != "paper":
+        raise InputError(f"{' and '.join(given)} belong to the paper's scheme; add --model "
+                         f"paper (the {args.model} model has no segments to solve or combine)")
+    return args.method or "fast", args.combine or DEFAULT_COMBINE
+
+
 def _fk(args: argparse.Namespace) -> Output:
     from ..kinematics.equilibrium import default_model_name
     from ..kinematics.models import get_backbone_model
@@ -68,6 +79,7 @@ def _fk(args: argparse.Namespace) -> Output:
         raise InputError(f"--segments = {segments} is out of range; allowed whole numbers "
                          f"[1, {MAX_SEGMENTS}]")
     force = _tip_force_arg(args)
+    method, combine = _paper_options(args)
     if args.model == "rod":
         model = get_backbone_model("rod", elements=segments, nodes=None if segments is None
                                    else segments + 1, mpam_model=args.mpam_model)
@@ -77,8 +89,8 @@ def _fk(args: argparse.Namespace) -> Output:
         if force is not None and np.any(force):
             raise InputError("--tip-force-n needs --model rod (the paper's scheme takes no "
                              "external load)")
-        model = get_backbone_model("paper", method=args.method, segments=segments,
-                                   combine=args.combine)
+        model = get_backbone_model("paper", method=method, segments=segments,
+                                   combine=combine)
         pose = model.pose(design, [v * KPA for v in p_kpa])
         mpam_name = default_model_name(design)
     angle = float(pose.bending_plane_angle_to_j)
@@ -226,13 +238,14 @@ def _workspace(args: argparse.Namespace) -> Output:
     from ..kinematics.equilibrium import default_model_name
 
     design = load_design_arg(args)
+    method, combine = _paper_options(args)
     if args.model == "rod":
         from ..kinematics.models import get_backbone_model
         from ..kinematics.workspace import model_workspace
 
         ws = model_workspace(design, get_backbone_model("rod"), samples=args.samples)
     else:
-        ws = workspace(design, samples=args.samples, method=args.method, combine=args.combine)
+        ws = workspace(design, samples=args.samples, method=method, combine=combine)
     pairs = ("RG", "GB", "BR")
     data = {
         "A_mm": dict(zip(MUSCLE_NAMES, _mm(ws.A), strict=True)),
@@ -246,7 +259,7 @@ def _workspace(args: argparse.Namespace) -> Output:
         "samples_per_axis": args.samples,
         "pressure_pairs": int(ws.pressures.shape[0]),
         "model": args.model,
-        "method": args.method if args.model == "paper" else "fast",
+        "method": method if args.model == "paper" else "fast",
         "combine": ws.combine,
         "mpam_model": default_model_name(design) if args.model == "paper" else design.muscle.law,
         "converged": ws.converged,
@@ -273,7 +286,8 @@ def _workspace(args: argparse.Namespace) -> Output:
     return Output(data, text)
 
 
-_COMBINE_HELP = ("how two or three pressurised muscles combine: resultant moment on an "
+_COMBINE_HELP = ("with --model paper: how two or three pressurised muscles combine: "
+                 "resultant moment on an "
                  "inextensible backbone (moment, default) or the paper's steps 1-7 of section 4 "
                  "(paper; does not keep the backbone's length)")
 
@@ -287,7 +301,7 @@ def _rod_args(p) -> None:
 
 
 def register(sub) -> None:
-    from ..kinematics.pose import COMBINE_METHODS, DEFAULT_COMBINE, POSE_METHODS
+    from ..kinematics.pose import COMBINE_METHODS, POSE_METHODS
 
     p = add_command(sub, "fk", _fk,
                     "forward kinematics: tip and backbone pose for muscle pressures")
@@ -295,10 +309,11 @@ def register(sub) -> None:
                    help="pressure of one muscle (R, G or B) in kPa; repeat for more muscles")
     add_model_arg(p)
     _rod_args(p)
-    p.add_argument("--method", choices=POSE_METHODS, default="fast",
-                   help="segment solver: closed form (fast), SLSQP as in the paper "
-                        "(optimization), or eq. (11)-(13) as printed (four-bar)")
-    p.add_argument("--combine", choices=COMBINE_METHODS, default=DEFAULT_COMBINE,
+    p.add_argument("--method", choices=POSE_METHODS, default=None,
+                   help="with --model paper: segment solver, closed form (fast, default), "
+                        "SLSQP as in the paper (optimization), or eq. (11)-(13) as printed "
+                        "(four-bar)")
+    p.add_argument("--combine", choices=COMBINE_METHODS, default=None,
                    help=_COMBINE_HELP)
     p.add_argument("--segments", type=int, default=None,
                    help="number of backbone segments (default: the design's, 15)")
@@ -315,9 +330,9 @@ def register(sub) -> None:
     add_model_arg(w)
     w.add_argument("--samples", type=int, default=58,
                    help="pressures per axis for each pair of muscles (58: 10,092 pairs)")
-    w.add_argument("--method", choices=POSE_METHODS, default="fast",
-                   help="segment solver (see softcath fk --help)")
-    w.add_argument("--combine", choices=COMBINE_METHODS, default=DEFAULT_COMBINE,
+    w.add_argument("--method", choices=POSE_METHODS, default=None,
+                   help="with --model paper: segment solver (see softcath fk --help)")
+    w.add_argument("--combine", choices=COMBINE_METHODS, default=None,
                    help=_COMBINE_HELP)
     w.add_argument("--plot", metavar="FILE.png", default=None, type=plot_file,
                    help="draw Fig. 20 (deflection vs pressure) and Fig. 21 (workspace)")
