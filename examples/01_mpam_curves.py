@@ -37,8 +37,8 @@ for name in MODELS:
     state = model.state(muscle, p, load)                # the full solution under load
     if not state.converged:                             # a solver that fails says so
         raise SystemExit(f"{name}: the model did not converge at {p / KPA} kPa")
-    print(f"{name:<10}{free / MM:>9.3f}{float(state.contraction) / MM:>11.3f}"
-          f"{str(state.phase):>13}{float(state.critical_pressure) / KPA:>14.1f}")
+    print(f"{name:<10}{free / MM:>9.3f}{float(state.contraction_m) / MM:>11.3f}"
+          f"{str(state.phase):>13}{float(state.critical_pressure_pa) / KPA:>14.1f}")
 
 # Every model takes arrays: one call gives the whole curve.
 pressures = np.linspace(0.0, PAPER_SCHEME.max_pressure, 120)

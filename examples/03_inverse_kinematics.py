@@ -28,7 +28,7 @@ solver = get_solver(design)
 def report(label, target_m, method):
     res = solver.solve(target_m, method)
     # Check the answer with forward kinematics, independently of the solver.
-    tip = solve_pose(design, res.pressures_pa).tip
+    tip = solve_pose(design, res.pressures_pa).tip_m
     miss = float(np.linalg.norm(tip[:2] - res.reached_m))
     print(f"{label:<22}{method:<7}{res.sector_name:<5}"
           + "".join(f"{p / KPA:>8.1f}" for p in res.pressures_pa)

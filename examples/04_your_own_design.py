@@ -45,11 +45,11 @@ print(f"{'design':<10}{'A_R_mm':>8}{'max_radial_mm':>15}{'max_deflection_mm':>19
 for label, design in (("paper", PAPER_SCHEME), ("mine", loaded)):
     # 25 x 25 pressures per muscle pair (the command line's default is 58).
     ws = workspace(design, samples=25)
-    print(f"{label:<10}{ws.A[0] / MM:>8.2f}{ws.max_radial / MM:>15.2f}"
-          f"{ws.max_deflection / MM:>19.2f}  {ws.converged}")
-    hexagon = np.vstack([ws.hexagon, ws.hexagon[:1]]) / MM      # close the outline
+    print(f"{label:<10}{ws.A_m[0] / MM:>8.2f}{ws.max_radial_m / MM:>15.2f}"
+          f"{ws.max_deflection_m / MM:>19.2f}  {ws.converged}")
+    hexagon = np.vstack([ws.hexagon_m, ws.hexagon_m[:1]]) / MM      # close the outline
     line, = ax.plot(hexagon[:, 0], hexagon[:, 1], label=f"{label}: hexagon (Fig. 21)")
-    ax.plot(ws.projected[:, 0] / MM, ws.projected[:, 1] / MM, ".", ms=1,
+    ax.plot(ws.projected_m[:, 0] / MM, ws.projected_m[:, 1] / MM, ".", ms=1,
             color=line.get_color(), alpha=0.3)
 ax.set(xlabel="x (mm)", ylabel="y (mm)", aspect="equal", title="front-view workspace")
 ax.grid(alpha=0.3)

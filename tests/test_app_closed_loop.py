@@ -132,13 +132,13 @@ def test_a_click_on_the_camera_image_is_the_point_seen_there():
         assert obs is not None
         # the mark is drawn where the camera model projects it (the tracker's 0.5 px,
         # docs/closed-loop.md section 2)
-        assert np.linalg.norm(obs.uv - uv_drawn) <= 0.5
+        assert np.linalg.norm(obs.uv_px - uv_drawn) <= 0.5
         # a click there is the tip's front-view point: the pixel's ray at the model's tip
         # height (its pair tables' height, within a few micrometres of the pose's)
         xy = servo.pixel_to_target_m(*uv_drawn)
         assert np.linalg.norm(xy - tip[:2]) <= 0.02e-3
         # a click on the mark the tracker found: within the tracker's 0.15 mm
-        assert np.linalg.norm(servo.pixel_to_target_m(*obs.uv) - tip[:2]) <= 0.15e-3
+        assert np.linalg.norm(servo.pixel_to_target_m(*obs.uv_px) - tip[:2]) <= 0.15e-3
         # and the target drawn on the image goes back to the same target (its pixel is
         # rounded to 0.01 px, ~3 micrometres at the tip)
         back = servo.pixel_to_target_m(*servo.target_to_pixel(target))

@@ -138,7 +138,7 @@ def test_tip_data_recover_offset_rigidity_and_angle():
     model = LinearMuscle()
     pressures = _tip_pressures()
     tip = solve_pose(truth, pressures, contraction=lambda p, f: model.contraction(
-        truth.muscle, p, f), polylines=False).tip
+        truth.muscle, p, f), polylines=False).tip_m
     noise = np.random.default_rng(0).normal(0.0, 0.3e-3, tip.shape)  # 0.3 mm, cf. 2 mm (4.1)
     table = TipTable("tips", pressures, tip + noise)
     res = calibrate(PAPER_PROTOTYPE, [table], names, model=model)
@@ -158,7 +158,7 @@ def test_front_view_tips_without_z():
     model = LinearMuscle()
     pressures = _tip_pressures()
     tip = solve_pose(truth, pressures, contraction=lambda p, f: model.contraction(
-        truth.muscle, p, f), polylines=False).tip.copy()
+        truth.muscle, p, f), polylines=False).tip_m.copy()
     tip[:, 2] = np.nan
     res = calibrate(PAPER_PROTOTYPE, [TipTable("front", pressures, tip)], "angle_G",
                     model=model)
@@ -176,7 +176,7 @@ def test_vectorised_residuals_equal_reference():
 
     pressures = _tip_pressures()[:5]
     tip = solve_pose(PAPER_PROTOTYPE, pressures, contraction=lambda p, f: model.contraction(
-        PAPER_PROTOTYPE.muscle, p, f), polylines=False).tip + 1e-4
+        PAPER_PROTOTYPE.muscle, p, f), polylines=False).tip_m + 1e-4
     tips = TipTable("tips", pressures, tip)
     for mdl, sets in (("tondu", [tab, tab2]), (model, [tips])):
         fast = residuals(truth, mdl, sets)

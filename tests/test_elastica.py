@@ -80,7 +80,7 @@ def runs(ours):
     def run(name, elements, clamp="matched"):
         key = (name, clamp, elements)
         if key not in cache:
-            cache[key] = relax(D, tensions=ours[name].forces, tip_force_n=CASES[name][1],
+            cache[key] = relax(D, tensions=ours[name].forces_n, tip_force_n=CASES[name][1],
                                elements=elements, clamp=clamp)
             # At rest: the tip moved < 0.1 um in the last time constant of the first
             # bending mode (~40 ms), and no node is faster than 10 um/s.
@@ -97,7 +97,7 @@ def _error(tip, ref):
 
 
 def test_one_muscle_converges_to_the_rod_at_second_order(ours, runs):
-    ref = ours["one muscle"].tip
+    ref = ours["one muscle"].tip_m
     tips = [runs("one muscle", n).tip_m for n in (10, 20, 40)]
     errors = [_error(t, ref) for t in tips]
     assert errors[-1] < 0.01                     # the target
@@ -110,9 +110,9 @@ def test_one_muscle_converges_to_the_rod_at_second_order(ours, runs):
 def test_one_muscle_is_the_guided_arc(ours, runs):
     """The rod is the closed-form arc of its tensions (curvature a|F|/EI, length shortened
     by sum F / EA); PyElastica's rod under those tensions is too."""
-    tau = ours["one muscle"].forces
+    tau = ours["one muscle"].forces_n
     arc = arc_tip(D, tau)
-    assert _error(ours["one muscle"].tip, arc) < 1e-6
+    assert _error(ours["one muscle"].tip_m, arc) < 1e-6
     elastica = extrapolate(runs("one muscle", 20).tip_m, runs("one muscle", 40).tip_m)
     assert _error(elastica, arc) < 1e-3
     # The shortening is part of it: the arc of the unshortened length is further off.
@@ -121,31 +121,31 @@ def test_one_muscle_is_the_guided_arc(ours, runs):
 
 
 def test_two_muscles_match(ours, runs):
-    ref = ours["two muscles"].tip
-    assert np.count_nonzero(ours["two muscles"].forces > 0.1) == 2
+    ref = ours["two muscles"].tip_m
+    assert np.count_nonzero(ours["two muscles"].forces_n > 0.1) == 2
     tips = [runs("two muscles", n).tip_m for n in (20, 40)]
     assert _error(tips[1], ref) < 0.01
     assert _error(tips[1], ref) < _error(tips[0], ref)
     assert _error(extrapolate(*tips), ref) < 1e-3
-    assert _error(ref, arc_tip(D, ours["two muscles"].forces)) < 1e-6
+    assert _error(ref, arc_tip(D, ours["two muscles"].forces_n)) < 1e-6
 
 
 def test_tip_force_matches(ours, runs):
     pose = ours["tip force"]
     tips = [runs("tip force", n) for n in (10, 20)]
-    assert _error(tips[1].tip_m, pose.tip) < 0.01
-    assert _error(extrapolate(tips[0].tip_m, tips[1].tip_m), pose.tip) < 1e-3
+    assert _error(tips[1].tip_m, pose.tip_m) < 0.01
+    assert _error(extrapolate(tips[0].tip_m, tips[1].tip_m), pose.tip_m) < 1e-3
     # The catheter tip (the rigid link's end, where the force acts) as well.
     cat = extrapolate(tips[0].catheter_tip_m, tips[1].catheter_tip_m)
-    assert float(np.linalg.norm(cat - pose.catheter_tip)
-                 / np.linalg.norm(pose.catheter_tip - CATHETER_TOP)) < 1e-3
+    assert float(np.linalg.norm(cat - pose.catheter_tip_m)
+                 / np.linalg.norm(pose.catheter_tip_m - CATHETER_TOP)) < 1e-3
 
 
 def test_pyelastica_own_clamp_is_first_order(ours, runs):
     """Clamped at its first node PyElastica's rod lacks half an element of bending at
     each end: its error halves (not quarters) per halving, which is why a rod of 30
     elements comes to rest several per cent short of the deflection."""
-    ref = ours["tip force"].tip
+    ref = ours["tip force"].tip_m
     e10, e20 = (_error(runs("tip force", n, clamp="node").tip_m, ref) for n in (10, 20))
     m20 = _error(runs("tip force", 20).tip_m, ref)
     assert 1.6 < e10 / e20 < 2.4
@@ -159,10 +159,11 @@ def test_blocked_tip_force_holds_pyelastica_on_the_axis(runs):
     distance from the axis (24.7 mm: within 0.25 mm; measured 0.02 mm)."""
     held = blocked_tip_force(D, np.array([827e3, 0.0, 0.0]))
     assert held.converged
-    free = float(np.hypot(*held.free.catheter_tip[:2]))
+    free = float(np.hypot(*held.free.catheter_tip_m[:2]))
     for n in (20, 40):
-        rest = relax(D, tensions=held.blocked.forces, tip_force_n=held.blocked_force_vector_n,
+        rest = relax(D, tensions=held.blocked.forces_n, tip_force_n=held.blocked_force_vector_n,
                      elements=n)
         assert rest.at_rest and rest.tip_speed_m_per_s < 1e-5, rest
-        assert float(np.linalg.norm(rest.catheter_tip_m - held.blocked.catheter_tip)) < 0.01 * free
-        assert float(np.linalg.norm(rest.tip_m - held.blocked.tip)) < 0.01 * free
+        cat = held.blocked.catheter_tip_m
+        assert float(np.linalg.norm(rest.catheter_tip_m - cat)) < 0.01 * free
+        assert float(np.linalg.norm(rest.tip_m - held.blocked.tip_m)) < 0.01 * free

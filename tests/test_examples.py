@@ -144,7 +144,7 @@ def test_05_control_loop(tmp_path, cache_dir):
     for row in rows:
         measured_kpa = [float(v) for v in row[-5:-2]]
         tip_mm = [float(v) for v in row[-2:]]
-        want = solve_pose(PAPER_PROTOTYPE, [p * 1e3 for p in measured_kpa]).tip[:2] * 1e3
+        want = solve_pose(PAPER_PROTOTYPE, [p * 1e3 for p in measured_kpa]).tip_m[:2] * 1e3
         assert tip_mm == pytest.approx(want, abs=0.15), row
     steps = int(re.search(r"loop: (\d+) ticks run", out).group(1))
     assert steps > 0

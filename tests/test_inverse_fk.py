@@ -33,7 +33,7 @@ def fk_tips(p):
     from softcath.kinematics import solve_pose
 
     return np.asarray(solve_pose(PAPER_SCHEME, np.asarray(p, float).reshape(-1, 3),
-                                 polylines=False).tip)
+                                 polylines=False).tip_m)
 
 
 def within_limits(p):
@@ -49,7 +49,7 @@ def test_tables_match_single_muscle_curves(solver):
     for m in range(3):
         c = single_muscle_curve(PAPER_SCHEME, m, [PMAX])
         assert solver.tables.reach_m[m] == pytest.approx(
-            float(np.hypot(*c.projected_tip[0])), rel=1e-9)
+            float(np.hypot(*c.projected_tip_m[0])), rel=1e-9)
         # Its direction is the muscle's (section 4: R 307.5, G 219, B 75 deg).
         d = solver.tables.directions_rad[m] - PAPER_SCHEME.muscle_angles[m]
         assert math.cos(d) == pytest.approx(1.0, abs=1e-12)

@@ -193,21 +193,21 @@ def test_table1_iterations_with_table1_contraction():
     e = solve_equilibrium(D, 689.4 * KPA, table1_contraction)
     first, second = e.iterations[0], e.iterations[1]
     # Table 1 row 1: F = 0, Delta = 7.6 mm, delta_e = 22.8 mm, F* = 1.69 N.
-    assert first.force == 0.0
-    assert first.contraction == pytest.approx(7.6 * MM, rel=1e-12)
-    assert first.deflection == pytest.approx(22.8 * MM, rel=0.10)
-    assert first.force_star == pytest.approx(1.69, rel=0.10)
+    assert first.force_n == 0.0
+    assert first.contraction_m == pytest.approx(7.6 * MM, rel=1e-12)
+    assert first.deflection_m == pytest.approx(22.8 * MM, rel=0.10)
+    assert first.force_star_n == pytest.approx(1.69, rel=0.10)
     # Row 2 is the load of row 1.
-    assert second.force == first.force_star
+    assert second.force_n == first.force_star_n
     # Converged (rows 2-3): Delta = 6.9 mm, delta_e = 20.4 mm, F* = 1.51 N.
     assert e.converged
-    assert e.contraction == pytest.approx(6.9 * MM, rel=0.10)
-    assert e.deflection == pytest.approx(20.4 * MM, rel=0.10)
-    assert e.force == pytest.approx(1.51, rel=0.10)
+    assert e.contraction_m == pytest.approx(6.9 * MM, rel=0.10)
+    assert e.deflection_m == pytest.approx(20.4 * MM, rel=0.10)
+    assert e.force_n == pytest.approx(1.51, rel=0.10)
     assert e.residual < 1e-6
     # F* = c delta_e in every row (section 4, step 4).
     for step in e.iterations:
-        assert step.force_star == pytest.approx(beam_gain(D) * step.deflection, rel=1e-12)
+        assert step.force_star_n == pytest.approx(beam_gain(D) * step.deflection_m, rel=1e-12)
 
 
 def test_accelerated_and_plain_iterations_agree():
@@ -215,15 +215,15 @@ def test_accelerated_and_plain_iterations_agree():
     plain = solve_equilibrium(D, 689.4 * KPA, table1_contraction, accelerate=False)
     assert plain.converged and fast.converged
     assert len(fast.iterations) < len(plain.iterations)
-    assert fast.deflection == pytest.approx(plain.deflection, abs=1e-8 * MM * 1e3)
+    assert fast.deflection_m == pytest.approx(plain.deflection_m, abs=1e-8 * MM * 1e3)
 
 
 def test_reference_equilibrium_matches_fast():
     fast = solve_equilibrium(D, 689.4 * KPA, table1_contraction)
     ref = solve_equilibrium(D, 689.4 * KPA, table1_contraction, method="optimization")
     assert ref.converged
-    assert abs(fast.deflection - ref.deflection) < 1e-6 * MM
-    assert abs(fast.contraction - ref.contraction) < 1e-6 * MM
+    assert abs(fast.deflection_m - ref.deflection_m) < 1e-6 * MM
+    assert abs(fast.contraction_m - ref.contraction_m) < 1e-6 * MM
 
 
 def test_batch_equilibrium_equals_scalar():
@@ -231,8 +231,8 @@ def test_batch_equilibrium_equals_scalar():
     batch = solve_equilibrium_batch(D, p, table1_contraction)
     for k, v in enumerate(p):
         e = solve_equilibrium(D, float(v), table1_contraction)
-        assert batch.deflection[k] == pytest.approx(e.deflection, rel=1e-12)
-        assert batch.force[k] == pytest.approx(e.force, rel=1e-12)
+        assert batch.deflection_m[k] == pytest.approx(e.deflection_m, rel=1e-12)
+        assert batch.force_n[k] == pytest.approx(e.force_n, rel=1e-12)
         assert batch.iterations[k] == len(e.iterations)
 
 
@@ -256,14 +256,14 @@ def test_single_muscle_bends_toward_itself_in_its_plane(k):
     pose = solve_pose(D, p, contraction=table1_contraction)
     phi = D.muscle_angles[k]
     e = np.array([math.cos(phi), math.sin(phi)])
-    tip = pose.tip[:2]
+    tip = pose.tip_m[:2]
     assert tip @ e > 10 * MM  # toward its own side
     assert abs(tip[0] * e[1] - tip[1] * e[0]) < 1e-12  # in the plane of its angle
-    assert np.max(np.abs(pose.backbone[:, :2] @ np.array([-e[1], e[0]]))) < 1e-12
+    assert np.max(np.abs(pose.backbone_m[:, :2] @ np.array([-e[1], e[0]]))) < 1e-12
     assert_allclose(pose.bending_plane, e, atol=1e-15)
     assert pose.converged
     # All three muscles stay at a from the backbone.
-    assert_allclose(np.linalg.norm(pose.muscles - pose.backbone, axis=-1), A, rtol=1e-12)
+    assert_allclose(np.linalg.norm(pose.muscles_m - pose.backbone_m, axis=-1), A, rtol=1e-12)
     assert pose.equilibria[k] is not None
     assert [e_ is None for e_ in pose.equilibria].count(True) == 2
 
@@ -276,15 +276,15 @@ def test_rotating_the_muscle_angles_rotates_the_pose():
     for kpa in (dict(R=689.4), dict(R=413, G=689.4), dict(R=300, G=500, B=700)):
         a = solve_pose(D, _triple(**kpa), contraction=table1_contraction)
         b = solve_pose(rotated, _triple(**kpa), contraction=table1_contraction)
-        assert_allclose(b.backbone, a.backbone @ rot.T, atol=1e-12)
-        assert_allclose(b.muscles, a.muscles @ rot.T, atol=1e-12)
+        assert_allclose(b.backbone_m, a.backbone_m @ rot.T, atol=1e-12)
+        assert_allclose(b.muscles_m, a.muscles_m @ rot.T, atol=1e-12)
 
 
 def test_deflection_grows_with_pressure():
     p = np.linspace(50, 827, 30) * KPA
     curve = single_muscle_curve(D, 0, p, contraction=table1_contraction)
-    assert np.all(np.diff(curve.deflection) > 0)
-    assert np.all(np.diff(curve.radial) > 0)
+    assert np.all(np.diff(curve.deflection_m) > 0)
+    assert np.all(np.diff(curve.radial_m) > 0)
 
 
 def test_paper_bending_plane_eq15():
@@ -302,32 +302,32 @@ def test_two_muscles_tip_in_bending_plane_and_order_free():
     pose = solve_pose(D, _triple(R=413, G=689.4), contraction=table1_contraction)
     lr, mr = pose.bending_plane
     normal = np.array([mr, -lr, 0.0])  # step 5 of section 4
-    assert abs(pose.backbone @ normal).max() < 1e-12
+    assert abs(pose.backbone_m @ normal).max() < 1e-12
     # Renaming the muscles (swap R and G with their angles) gives the same pose.
     ang = D.muscle_angles
     swapped = D.replace(muscle_angles=(ang[1], ang[0], ang[2]))
     other = solve_pose(swapped, _triple(R=689.4, G=413), contraction=table1_contraction)
-    assert_allclose(other.backbone, pose.backbone, atol=1e-12)
+    assert_allclose(other.backbone_m, pose.backbone_m, atol=1e-12)
 
 
 def test_two_muscles_continuous_at_zero():
     alone = solve_pose(D, _triple(R=689.4), contraction=table1_contraction)
     for small in (1e-3, 1e-1, 1.0):
         near = solve_pose(D, _triple(R=689.4, G=small), contraction=table1_contraction)
-        assert np.max(np.abs(near.backbone - alone.backbone)) < 0.05 * MM * small + 1e-9
+        assert np.max(np.abs(near.backbone_m - alone.backbone_m)) < 0.05 * MM * small + 1e-9
     near = solve_pose(D, _triple(R=1e-3, G=689.4), contraction=table1_contraction)
     g = solve_pose(D, _triple(G=689.4), contraction=table1_contraction)
-    assert np.max(np.abs(near.backbone - g.backbone)) < 1e-6
+    assert np.max(np.abs(near.backbone_m - g.backbone_m)) < 1e-6
 
 
 def test_three_muscles_extend_two_and_cancel():
     two = solve_pose(D, _triple(R=413, G=689.4), contraction=table1_contraction)
     three = solve_pose(D, _triple(R=413, G=689.4, B=0.01), contraction=table1_contraction)
-    assert np.max(np.abs(three.backbone - two.backbone)) < 1e-3 * MM
+    assert np.max(np.abs(three.backbone_m - two.backbone_m)) < 1e-3 * MM
     # Equal pressures: the moments nearly cancel (the angles are not 120 deg apart).
     equal = solve_pose(D, _triple(R=689.4, G=689.4, B=689.4), contraction=table1_contraction)
     single = solve_pose(D, _triple(R=689.4), contraction=table1_contraction)
-    assert equal.deflection < 0.6 * single.deflection
+    assert equal.deflection_m < 0.6 * single.deflection_m
     lm = equal.bending_plane
     # Equal forces: eq. (15) extended is the mean of the three directions.
     assert_allclose(lm, [sum(math.cos(a) for a in D.muscle_angles) / 3,
@@ -343,22 +343,22 @@ def test_batch_equals_scalar():
     batch = solve_pose(D, p, contraction=table1_contraction, chunk_size=7)
     for k in range(p.shape[0]):
         one = solve_pose(D, p[k], contraction=table1_contraction)
-        assert_allclose(batch.backbone[k], one.backbone, atol=1e-13)
-        assert_allclose(batch.muscles[k], one.muscles, atol=1e-13)
-        assert batch.deflection[k] == pytest.approx(float(one.deflection), abs=1e-13)
+        assert_allclose(batch.backbone_m[k], one.backbone_m, atol=1e-13)
+        assert_allclose(batch.muscles_m[k], one.muscles_m, atol=1e-13)
+        assert batch.deflection_m[k] == pytest.approx(float(one.deflection_m), abs=1e-13)
     lean = solve_pose(D, p, contraction=table1_contraction, polylines=False)
-    assert lean.backbone is None and lean.muscles is None
-    assert_allclose(lean.tip, batch.tip, atol=0)
+    assert lean.backbone_m is None and lean.muscles_m is None
+    assert_allclose(lean.tip_m, batch.tip_m, atol=0)
     spine = solve_pose(D, p, contraction=table1_contraction, muscles=False)
-    assert spine.muscles is None
-    assert_allclose(spine.backbone, batch.backbone, atol=0)
+    assert spine.muscles_m is None
+    assert_allclose(spine.backbone_m, batch.backbone_m, atol=0)
 
 
 def test_methods_share_the_pose_pipeline():
     fast = solve_pose(D, _triple(R=689.4), contraction=table1_contraction)
     four = solve_pose(D, _triple(R=689.4), "four-bar", contraction=table1_contraction)
-    assert four.deflection < 0.3 * fast.deflection  # docs/kinematics.md: the printed form
-    assert solve_pose(D, _triple(), contraction=table1_contraction).deflection == 0.0
+    assert four.deflection_m < 0.3 * fast.deflection_m  # docs/kinematics.md: the printed form
+    assert solve_pose(D, _triple(), contraction=table1_contraction).deflection_m == 0.0
 
 
 @pytest.mark.parametrize("bad, match", [
@@ -383,17 +383,17 @@ def test_pose_bad_segments_and_method():
 
 def test_workspace_hexagon():
     ws = workspace(D, samples=12, contraction=table1_contraction)
-    assert ws.pressures.shape == (3 * 144, 3)
+    assert ws.pressures_pa.shape == (3 * 144, 3)
     # e_i along the muscle angles (one muscle bends toward itself), A_i from one muscle alone.
-    assert_allclose(np.cos(ws.directions), np.cos(D.muscle_angles), atol=1e-12)
-    assert_allclose(np.sin(ws.directions), np.sin(D.muscle_angles), atol=1e-12)
+    assert_allclose(np.cos(ws.directions_rad), np.cos(D.muscle_angles), atol=1e-12)
+    assert_allclose(np.sin(ws.directions_rad), np.sin(D.muscle_angles), atol=1e-12)
     alone = single_muscle_curve(D, 1, [D.max_pressure], contraction=table1_contraction)
-    assert_allclose(ws.A, alone.radial[0], rtol=1e-12)
+    assert_allclose(ws.A_m, alone.radial_m[0], rtol=1e-12)
     # Six vertices, counter-clockwise (positive area), A_i e_i at even positions.
-    x, y = ws.hexagon[:, 0], ws.hexagon[:, 1]
+    x, y = ws.hexagon_m[:, 0], ws.hexagon_m[:, 1]
     assert 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) > 0
-    assert_allclose(np.hypot(x[::2], y[::2]), ws.A, rtol=1e-12)
-    assert ws.max_deflection >= float(alone.deflection[0]) - 1e-15
+    assert_allclose(np.hypot(x[::2], y[::2]), ws.A_m, rtol=1e-12)
+    assert ws.max_deflection_m >= float(alone.deflection_m[0]) - 1e-15
     assert ws.converged
 
 
@@ -403,5 +403,5 @@ def test_workspace_corners_are_poses():
     for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
         p = [0.0, 0.0, 0.0]
         p[i] = p[j] = pmax
-        tip = solve_pose(D, p, contraction=table1_contraction).tip
-        assert_allclose(ws.pair_corners[k], tip[:2], atol=1e-13)
+        tip = solve_pose(D, p, contraction=table1_contraction).tip_m
+        assert_allclose(ws.pair_corners_m[k], tip[:2], atol=1e-13)

@@ -66,12 +66,12 @@ def test_backbone_keeps_its_length(active):
     # Section 4: each segment of the backbone is dl0 = l0 / n (l0 = 45 mm, n = 15).
     p = random_pressures(11 + active, 400, active)
     res = pose(p)
-    assert_allclose(segment_lengths(res.backbone), L0 / N, rtol=1e-9)
-    assert_allclose(segment_lengths(res.backbone).sum(axis=-1), L0, rtol=1e-9)
+    assert_allclose(segment_lengths(res.backbone_m), L0 / N, rtol=1e-9)
+    assert_allclose(segment_lengths(res.backbone_m).sum(axis=-1), L0, rtol=1e-9)
     # Hence the tip can never be farther from the base than l0 (triangle inequality).
-    assert np.all(np.linalg.norm(res.tip, axis=-1) <= L0 * (1 + 1e-12))
+    assert np.all(np.linalg.norm(res.tip_m, axis=-1) <= L0 * (1 + 1e-12))
     # The muscles stay at a from the backbone (the cross-section turns with it).
-    assert_allclose(np.linalg.norm(res.muscles - res.backbone[:, None], axis=-1), A,
+    assert_allclose(np.linalg.norm(res.muscles_m - res.backbone_m[:, None], axis=-1), A,
                     rtol=1e-12)
     assert np.all(res.converged) and not np.any(res.at_limit)
 
@@ -80,8 +80,8 @@ def test_backbone_keeps_its_length(active):
 @given(st.lists(st.floats(0.0, 827.0), min_size=3, max_size=3))
 def test_any_triple_keeps_the_length(kpa):
     res = pose([v * KPA for v in kpa])
-    assert_allclose(segment_lengths(res.backbone), L0 / N, rtol=1e-9)
-    assert float(np.linalg.norm(res.tip)) <= L0 * (1 + 1e-12)
+    assert_allclose(segment_lengths(res.backbone_m), L0 / N, rtol=1e-9)
+    assert float(np.linalg.norm(res.tip_m)) <= L0 * (1 + 1e-12)
 
 
 def test_paper_construction_stretches_the_backbone():
@@ -89,14 +89,14 @@ def test_paper_construction_stretches_the_backbone():
     # displacements, which do not keep the segment length. docs/kinematics.md
     # gives the figures with the improved MPAM model (G = B = 827 kPa: 54.1 mm).
     paper = pose([0.0, PMAX, PMAX], combine="paper")
-    length = segment_lengths(paper.backbone).sum()
+    length = segment_lengths(paper.backbone_m).sum()
     assert length > 1.15 * L0
-    assert float(np.linalg.norm(paper.tip)) > L0  # beyond the inextensible reach
+    assert float(np.linalg.norm(paper.tip_m)) > L0  # beyond the inextensible reach
     short = pose([PMAX, PMAX, 0.0], combine="paper")
-    assert segment_lengths(short.backbone).sum() < 0.97 * L0
+    assert segment_lengths(short.backbone_m).sum() < 0.97 * L0
     moment = pose([0.0, PMAX, PMAX])
     assert moment.combine == "moment" and paper.combine == "paper"
-    assert_allclose(segment_lengths(moment.backbone).sum(), L0, rtol=1e-12)
+    assert_allclose(segment_lengths(moment.backbone_m).sum(), L0, rtol=1e-12)
 
 
 # --------------------------------------------------------------------------- eq. (14)-(15)
@@ -105,13 +105,13 @@ def test_bending_plane_follows_eq15():
     p = random_pressures(5, 200, 2)
     p[100:] = random_pressures(6, 100, 3)
     res = pose(p)
-    lm = resultant_direction(D, res.forces)  # eq. (15)
+    lm = resultant_direction(D, res.forces_n)  # eq. (15)
     assert_allclose(res.bending_plane, lm, atol=0)
     normal = np.stack([lm[:, 1], -lm[:, 0], np.zeros(len(p))], axis=-1)  # step 5
     scale = np.linalg.norm(lm, axis=-1)[:, None]
-    assert np.max(np.abs(np.einsum("rnk,rk->rn", res.backbone, normal)) / scale) < 1e-15
+    assert np.max(np.abs(np.einsum("rnk,rk->rn", res.backbone_m, normal)) / scale) < 1e-15
     # ... and the tip bends toward the hypothetical actuator a_r, not away from it.
-    assert np.all(np.einsum("rk,rk->r", res.tip[:, :2], lm) > 0)
+    assert np.all(np.einsum("rk,rk->r", res.tip_m[:, :2], lm) > 0)
 
 
 def test_equivalent_force_meets_the_cantilever_relation():
@@ -120,10 +120,10 @@ def test_equivalent_force_meets_the_cantilever_relation():
     p[150:] = random_pressures(9, 150, 3)
     res = pose(p)
     ang = np.asarray(D.muscle_angles)
-    m = res.forces @ np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+    m = res.forces_n @ np.stack([np.cos(ang), np.sin(ang)], axis=-1)
     feq = np.hypot(m[:, 0], m[:, 1])
-    assert_allclose(res.equivalent_force, feq, rtol=1e-14)
-    assert_allclose(beam_gain(D) * res.deflection, feq, rtol=1e-9)
+    assert_allclose(res.equivalent_force_n, feq, rtol=1e-14)
+    assert_allclose(beam_gain(D) * res.deflection_m, feq, rtol=1e-9)
 
 
 def test_order_of_the_muscles_does_not_matter():
@@ -134,8 +134,8 @@ def test_order_of_the_muscles_does_not_matter():
         for p in random_pressures(3, 6, 2).tolist() + random_pressures(4, 6, 3).tolist():
             a = pose(p)
             b = solve_pose(renamed, [p[k] for k in perm], contraction=table1_contraction)
-            assert_allclose(b.backbone, a.backbone, atol=1e-15)
-            assert_allclose(b.tip, a.tip, atol=1e-15)
+            assert_allclose(b.backbone_m, a.backbone_m, atol=1e-15)
+            assert_allclose(b.tip_m, a.tip_m, atol=1e-15)
 
 
 # --------------------------------------------------------------------------- limits
@@ -149,7 +149,7 @@ def test_tends_to_the_single_muscle_as_the_other_goes_to_zero(i, j):
     for small in (10.0, 1.0, 0.1):
         q = list(p)
         q[j] = small * KPA
-        gaps.append(np.max(np.abs(pose(q).backbone - alone.backbone)))
+        gaps.append(np.max(np.abs(pose(q).backbone_m - alone.backbone_m)))
     # The test double's force grows linearly with pressure, and so does the gap.
     assert gaps[-1] < 1e-4 * MM
     assert gaps[0] > gaps[1] > gaps[2]
@@ -158,7 +158,7 @@ def test_tends_to_the_single_muscle_as_the_other_goes_to_zero(i, j):
 def test_three_muscles_tend_to_the_pair():
     two = pose([413 * KPA, 689.4 * KPA, 0.0])
     three = pose([413 * KPA, 689.4 * KPA, 0.01 * KPA])
-    assert np.max(np.abs(three.backbone - two.backbone)) < 1e-4 * MM
+    assert np.max(np.abs(three.backbone_m - two.backbone_m)) < 1e-4 * MM
 
 
 def test_one_muscle_is_its_own_eq10_profile():
@@ -166,25 +166,25 @@ def test_one_muscle_is_its_own_eq10_profile():
         p = [0.0, 0.0, 0.0]
         p[k] = 689.4 * KPA
         moment, paper = pose(p), pose(p, combine="paper")
-        assert_allclose(moment.backbone, paper.backbone, atol=0)
-        assert_allclose(moment.muscles, paper.muscles, atol=0)
-        la = moment.equilibria[k].muscle_length
+        assert_allclose(moment.backbone_m, paper.backbone_m, atol=0)
+        assert_allclose(moment.muscles_m, paper.muscles_m, atol=0)
+        la = moment.equilibria[k].muscle_length_m
         prof = planar_profile(N, L0, A, la).backbone
         e = np.array([math.cos(D.muscle_angles[k]), math.sin(D.muscle_angles[k])])
-        assert_allclose(moment.backbone[:, :2], prof[:, :1] * e, atol=1e-15)
-        assert_allclose(moment.backbone[:, 2], prof[:, 1], atol=1e-15)
-        assert float(moment.equivalent_force) == moment.forces[k]
+        assert_allclose(moment.backbone_m[:, :2], prof[:, :1] * e, atol=1e-15)
+        assert_allclose(moment.backbone_m[:, 2], prof[:, 1], atol=1e-15)
+        assert float(moment.equivalent_force_n) == moment.forces_n[k]
 
 
 def test_equal_forces_on_a_pair_bend_along_the_bisector():
     # Equal pressures on R and G: the plane bisects their directions (eq. (15)).
     res = pose([689.4 * KPA, 689.4 * KPA, 0.0])
     mid = 0.5 * (D.muscle_angles[0] + D.muscle_angles[1])
-    assert_allclose(res.tip[:2] / np.hypot(*res.tip[:2]), [math.cos(mid), math.sin(mid)],
+    assert_allclose(res.tip_m[:2] / np.hypot(*res.tip_m[:2]), [math.cos(mid), math.sin(mid)],
                     atol=1e-12)
     # 88.5 deg apart: |u_R + u_G| = 2 cos(44.25 deg) = 1.43 times one muscle's force.
     one = pose([689.4 * KPA, 0.0, 0.0])
-    ratio = float(res.equivalent_force) / float(one.equivalent_force)
+    ratio = float(res.equivalent_force_n) / float(one.equivalent_force_n)
     assert ratio == pytest.approx(2 * math.cos(math.radians((307.5 - 219.0) / 2)), rel=1e-12)
 
 
@@ -217,14 +217,14 @@ def test_beyond_the_limit_the_pose_says_so():
     # can balance (deflection_limit: 51.4 mm, 3.8 N).
     res = solve_pose(D, [PMAX, PMAX, 0.0], contraction=strong)
     u_c, d_c, _, _ = deflection_limit(D)
-    assert beam_gain(D) * d_c < float(res.equivalent_force)
+    assert beam_gain(D) * d_c < float(res.equivalent_force_n)
     assert bool(res.at_limit) and not bool(res.converged)
-    assert float(res.deflection) == pytest.approx(d_c, rel=1e-9)
-    assert_allclose(segment_lengths(res.backbone), L0 / N, rtol=1e-9)
+    assert float(res.deflection_m) == pytest.approx(d_c, rel=1e-9)
+    assert_allclose(segment_lengths(res.backbone_m), L0 / N, rtol=1e-9)
     batch = solve_pose(D, np.array([[PMAX, PMAX, 0.0], [PMAX, 0.0, 0.0]]), contraction=strong)
     assert batch.at_limit.tolist() == [True, False]
     assert batch.converged.tolist() == [False, True]
-    assert_allclose(batch.tip[0], res.tip, atol=1e-15)
+    assert_allclose(batch.tip_m[0], res.tip_m, atol=1e-15)
 
 
 # --------------------------------------------------------------------------- fast paths
@@ -237,12 +237,12 @@ def test_batch_equals_scalar(combine):
     lean = pose(p, combine=combine, polylines=False)
     for k in range(len(p)):
         one = pose(p[k], combine=combine)
-        assert_allclose(batch.backbone[k], one.backbone, atol=1e-14)
-        assert_allclose(batch.muscles[k], one.muscles, atol=1e-14)
+        assert_allclose(batch.backbone_m[k], one.backbone_m, atol=1e-14)
+        assert_allclose(batch.muscles_m[k], one.muscles_m, atol=1e-14)
         assert_allclose(batch.tangent[k], one.tangent, atol=1e-12)
-        assert float(batch.equivalent_force[k]) == pytest.approx(float(one.equivalent_force),
+        assert float(batch.equivalent_force_n[k]) == pytest.approx(float(one.equivalent_force_n),
                                                                   rel=1e-14)
-    assert_allclose(lean.tip, batch.tip, atol=1e-14)
+    assert_allclose(lean.tip_m, batch.tip_m, atol=1e-14)
 
 
 def test_scalar_inversion_matches_the_vectorised_one():
@@ -262,7 +262,7 @@ def test_reference_method_agrees_with_the_closed_form():
     ref = solve_pose(D, p, "optimization", contraction=table1_contraction)
     # SLSQP and the closed form agree to 1e-6 mm per profile (docs/kinematics.md);
     # the equilibria are the same iteration on either.
-    assert_allclose(ref.tip, fast.tip, atol=1e-5 * MM)
+    assert_allclose(ref.tip_m, fast.tip_m, atol=1e-5 * MM)
 
 
 def test_workspace_corners_follow_the_combination():
@@ -272,10 +272,10 @@ def test_workspace_corners_follow_the_combination():
         for k, (i, j) in enumerate(((0, 1), (1, 2), (2, 0))):
             p = [0.0, 0.0, 0.0]
             p[i] = p[j] = PMAX
-            tip = pose(p, combine=combine).tip
-            assert_allclose(ws.pair_corners[k], tip[:2], atol=1e-13)
+            tip = pose(p, combine=combine).tip_m
+            assert_allclose(ws.pair_corners_m[k], tip[:2], atol=1e-13)
     moment = workspace(D, samples=4, contraction=table1_contraction)
-    assert np.max(np.linalg.norm(moment.tips, axis=1)) <= L0 * (1 + 1e-12)
+    assert np.max(np.linalg.norm(moment.tips_m, axis=1)) <= L0 * (1 + 1e-12)
 
 
 def test_bad_combine():

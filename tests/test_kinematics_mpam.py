@@ -32,17 +32,17 @@ def table1():
 def test_table1_first_pass(table1):
     first = table1.iterations[0]
     # Table 1, row 1: Delta = 7.6 mm at no load, delta_e = 22.8 mm, F* = 1.69 N.
-    assert first.contraction == pytest.approx(7.6 * MM, rel=0.10)
-    assert first.deflection == pytest.approx(22.8 * MM, rel=0.10)
-    assert first.force_star == pytest.approx(1.69, rel=0.10)
+    assert first.contraction_m == pytest.approx(7.6 * MM, rel=0.10)
+    assert first.deflection_m == pytest.approx(22.8 * MM, rel=0.10)
+    assert first.force_star_n == pytest.approx(1.69, rel=0.10)
 
 
 def test_table1_converged(table1):
     # Table 1, rows 2-3: Delta = 6.9 mm, delta_e = 20.4 mm, F* = 1.51 N.
     assert table1.converged
-    assert table1.contraction == pytest.approx(6.9 * MM, rel=0.10)
-    assert table1.deflection == pytest.approx(20.4 * MM, rel=0.10)
-    assert table1.force == pytest.approx(1.51, rel=0.10)
+    assert table1.contraction_m == pytest.approx(6.9 * MM, rel=0.10)
+    assert table1.deflection_m == pytest.approx(20.4 * MM, rel=0.10)
+    assert table1.force_n == pytest.approx(1.51, rel=0.10)
 
 
 @pytest.mark.xfail(strict=True, reason=(
@@ -54,8 +54,8 @@ def test_section41_413kpa():
     # 15.8 mm and 1.17 N".
     e = solve_equilibrium(D, 413 * KPA)
     assert e.converged
-    assert e.deflection == pytest.approx(15.8 * MM, rel=0.10)
-    assert e.force == pytest.approx(1.17, rel=0.10)
+    assert e.deflection_m == pytest.approx(15.8 * MM, rel=0.10)
+    assert e.force_n == pytest.approx(1.17, rel=0.10)
 
 
 @pytest.mark.xfail(strict=True, reason=(
@@ -65,7 +65,7 @@ def test_section41_413kpa():
 def test_largest_deflection_at_827kpa():
     # Section 5.1: "a maximum deflection of about 25 mm from the axis at 827 kPa".
     curve = single_muscle_curve(D, 0, [827 * KPA])
-    assert curve.radial[0] == pytest.approx(25 * MM, rel=0.10)
+    assert curve.radial_m[0] == pytest.approx(25 * MM, rel=0.10)
 
 
 def test_deflection_monotonic_above_critical_pressure():
@@ -73,7 +73,7 @@ def test_deflection_monotonic_above_critical_pressure():
     p = np.linspace(max(pc, 1.0) * 1.05, 827 * KPA, 40)
     curve = single_muscle_curve(D, 2, p)
     assert curve.converged.all()
-    assert np.all(np.diff(curve.deflection) > 0)
+    assert np.all(np.diff(curve.deflection_m) > 0)
 
 
 def test_reference_method_matches_fast_with_the_same_mpam():
@@ -81,11 +81,11 @@ def test_reference_method_matches_fast_with_the_same_mpam():
     direct = default_contraction(D, "optimization")
     fast = solve_pose(D, [689.4 * KPA, 0, 0], contraction=direct)
     ref = solve_pose(D, [689.4 * KPA, 0, 0], "optimization", contraction=direct)
-    assert np.max(np.abs(fast.backbone - ref.backbone)) < 1e-6 * MM
+    assert np.max(np.abs(fast.backbone_m - ref.backbone_m)) < 1e-6 * MM
     # The default fast path reads the MPAM's bicubic table (about 1 um from the direct
     # solve, softcath.mpam.fast): the pose moves by a few um at most.
     table = solve_pose(D, [689.4 * KPA, 0, 0])
-    assert np.max(np.abs(table.backbone - fast.backbone)) < 0.02 * MM
+    assert np.max(np.abs(table.backbone_m - fast.backbone_m)) < 0.02 * MM
 
 
 def test_batch_equals_scalar_with_mpam():
@@ -95,15 +95,15 @@ def test_batch_equals_scalar_with_mpam():
     p[1, 2] = 0
     batch = solve_pose(D, p)
     for k in range(p.shape[0]):
-        assert_allclose(batch.backbone[k], solve_pose(D, p[k]).backbone, atol=1e-12)
+        assert_allclose(batch.backbone_m[k], solve_pose(D, p[k]).backbone_m, atol=1e-12)
 
 
 def test_workspace_with_mpam():
     ws = workspace(D, samples=20)
     assert ws.converged
     alone = single_muscle_curve(D, 0, [D.max_pressure])
-    assert_allclose(ws.A, alone.radial[0], rtol=1e-12)
-    assert ws.max_deflection >= float(alone.deflection[0]) - 1e-15
+    assert_allclose(ws.A_m, alone.radial_m[0], rtol=1e-12)
+    assert ws.max_deflection_m >= float(alone.deflection_m[0]) - 1e-15
 
 
 def test_fk_command_table1(capsys):
@@ -116,7 +116,7 @@ def test_fk_command_table1(capsys):
 
 
 def _length_mm(pose):
-    return float(np.sum(np.linalg.norm(np.diff(pose.backbone, axis=0), axis=1))) / MM
+    return float(np.sum(np.linalg.norm(np.diff(pose.backbone_m, axis=0), axis=1))) / MM
 
 
 def test_two_muscles_with_mpam_keep_the_backbone():
@@ -128,11 +128,11 @@ def test_two_muscles_with_mpam_keep_the_backbone():
     for p, paper_mm in (([0.0, pmax, pmax], 54.06), ([pmax, pmax, 0.0], 42.28)):
         moment = solve_pose(D, p)
         assert _length_mm(moment) == pytest.approx(45.0, rel=1e-9)
-        assert float(np.linalg.norm(moment.tip)) <= 45.0 * MM * (1 + 1e-12)
+        assert float(np.linalg.norm(moment.tip_m)) <= 45.0 * MM * (1 + 1e-12)
         assert moment.converged and not moment.at_limit
         paper = solve_pose(D, p, combine="paper")
         assert _length_mm(paper) == pytest.approx(paper_mm, rel=1e-3)
     # The prototype's largest equivalent force (R + G at 827 kPa, 2.37 N in the docs)
     # stays below what eq. (10)'s geometry can balance (deflection_limit).
     rg = solve_pose(D, [pmax, pmax, 0.0])
-    assert float(rg.equivalent_force) < beam_gain(D) * deflection_limit(D)[1]
+    assert float(rg.equivalent_force_n) < beam_gain(D) * deflection_limit(D)[1]

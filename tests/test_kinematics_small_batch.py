@@ -36,21 +36,22 @@ def test_small_batches_match_the_batch_path(combine):
         rows = p[start:start + SCALAR_ROWS]
         small = solve_pose(PAPER_PROTOTYPE, rows, combine=combine)
         part = slice(start, start + len(rows))
-        for name in ("tip", "tangent", "deflection", "backbone", "muscles", "contractions"):
+        for name in ("tip_m", "tangent", "deflection_m", "backbone_m", "muscles_m",
+                     "contractions_m"):
             np.testing.assert_allclose(getattr(small, name), getattr(big, name)[part],
                                        rtol=0, atol=1e-12, err_msg=name)
-        np.testing.assert_allclose(small.forces, big.forces[part], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(small.forces_n, big.forces_n[part], rtol=1e-9, atol=1e-12)
         np.testing.assert_array_equal(small.converged, big.converged[part])
-        assert small.is_batch and small.tip.shape == (len(rows), 3)
+        assert small.is_batch and small.tip_m.shape == (len(rows), 3)
     # the poses do bend: the comparison is not of zeros
-    assert np.abs(big.tip[1:, :2]).max() > 1e-3
+    assert np.abs(big.tip_m[1:, :2]).max() > 1e-3
 
 
 def test_small_batch_options():
     p = _pressures(3, seed=2)
     tips_only = solve_pose(PAPER_PROTOTYPE, p, polylines=False)
-    assert tips_only.backbone is None and tips_only.muscles is None
+    assert tips_only.backbone_m is None and tips_only.muscles_m is None
     no_muscles = solve_pose(PAPER_PROTOTYPE, p, muscles=False)
-    assert no_muscles.backbone.shape == (3, PAPER_PROTOTYPE.segments + 1, 3)
-    assert no_muscles.muscles is None
-    np.testing.assert_allclose(tips_only.tip, no_muscles.tip, rtol=0, atol=0)
+    assert no_muscles.backbone_m.shape == (3, PAPER_PROTOTYPE.segments + 1, 3)
+    assert no_muscles.muscles_m is None
+    np.testing.assert_allclose(tips_only.tip_m, no_muscles.tip_m, rtol=0, atol=0)

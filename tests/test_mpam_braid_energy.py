@@ -62,7 +62,7 @@ def test_elongation_then_contraction():
     c = LAW.contraction(MUSCLE, np.array([0.5 * crit, 0.99 * crit, 689.4e3]), 0.0)
     assert c[0] < 0 and c[1] < 0 and c[2] > 5e-3
     state = LAW.state(MUSCLE, np.array([0.5 * crit, 689.4e3]))
-    assert state.contact_pressure[0] == 0.0 and state.contact_pressure[1] > 0.0
+    assert state.contact_pressure_pa[0] == 0.0 and state.contact_pressure_pa[1] > 0.0
 
 
 def test_critical_pressure_matches_the_bisection_reference():

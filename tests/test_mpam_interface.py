@@ -31,9 +31,9 @@ def test_unknown_model_is_input_error():
 def test_ideal_reaches_locking_angle():
     # Chou & Hannaford: F = 0 at cos(theta) = 1/sqrt(3), theta = 54.7356 deg, for any P > 0.
     st_ = get_model("ideal").state(MUSCLE, np.array([1e3, 137e3, P100PSI, 827e3]))
-    np.testing.assert_allclose(st_.braid_angle, LOCKING_ANGLE, rtol=1e-12)
+    np.testing.assert_allclose(st_.braid_angle_rad, LOCKING_ANGLE, rtol=1e-12)
     b = MUSCLE.strand_length
-    np.testing.assert_allclose(st_.length, b / math.sqrt(3.0), rtol=1e-12)
+    np.testing.assert_allclose(st_.length_m, b / math.sqrt(3.0), rtol=1e-12)
     assert isinstance(st_, MuscleState) and st_.converged
 
 

@@ -62,12 +62,12 @@ def test_elongation_below_critical_pressure():
     assert 50e3 < pc < 200e3
     p = np.linspace(0.05, 0.999, 9) * pc
     st_ = IMPROVED.state(MUSCLE, p)
-    assert np.all(st_.contraction < 0.0)
+    assert np.all(st_.contraction_m < 0.0)
     assert np.all(st_.phase == "elongation")
-    assert np.all(st_.contact_pressure == 0.0)
+    assert np.all(st_.contact_pressure_pa == 0.0)
     above = IMPROVED.state(MUSCLE, np.array([1.01 * pc, 2 * pc, P100PSI]))
     assert np.all(above.phase == "contraction")
-    assert np.all(above.contact_pressure > 0.0)
+    assert np.all(above.contact_pressure_pa > 0.0)
 
 
 def test_stiffness_at_110_psi_reported():
@@ -76,12 +76,12 @@ def test_stiffness_at_110_psi_reported():
     # a load at fixed pressure stretches strands and tube at the held braid angle.
     curve = stiffness_curve(IMPROVED, MUSCLE, P110PSI, 2.0)
     st_ = IMPROVED.state(MUSCLE, P110PSI)
-    ks = float(stuck_stiffness(MUSCLE, st_.braid_angle, st_.length))
-    assert curve.tangent == pytest.approx(ks, rel=1e-6)
-    assert curve.tangent / 1e3 == pytest.approx(1.69 / 0.7, rel=0.1)
+    ks = float(stuck_stiffness(MUSCLE, st_.braid_angle_rad, st_.length_m))
+    assert curve.tangent_n_per_m == pytest.approx(ks, rel=1e-6)
+    assert curve.tangent_n_per_m / 1e3 == pytest.approx(1.69 / 0.7, rel=0.1)
     # Without friction the braid is as compliant as the ideal braid: far below both figures.
     free = stiffness_curve(IMPROVED, MUSCLE.replace(braid_friction=0.0), P110PSI, 0.2)
-    assert free.tangent / 1e3 < 0.63
+    assert free.tangent_n_per_m / 1e3 < 0.63
 
 
 def test_frictionless_braid_collapses_under_table1_load():
@@ -179,13 +179,13 @@ def test_contraction_grows_with_pressure_above_critical(f, a, b):
     assume(hi - lo >= 1e-3)
     p = pc + 1.0 + np.array([lo, hi]) * (1034e3 - pc - 1.0)
     st_ = IMPROVED.state(MUSCLE, p, f)
-    if np.any(np.abs(st_.braid_angle - _const(MUSCLE).theta_lo) < 1e-9):
+    if np.any(np.abs(st_.braid_angle_rad - _const(MUSCLE).theta_lo) < 1e-9):
         # Rod limit (bore squeezed shut by a large load at low pressure): there the
         # small-strain tube lets the strands stretch a little with pressure, about 20 um
         # per newton of load before pressure lifts the rod (docs/mpam-model.md).
-        assert st_.contraction[1] >= st_.contraction[0] - 25e-6 * f - 1e-9
+        assert st_.contraction_m[1] >= st_.contraction_m[0] - 25e-6 * f - 1e-9
         return
-    assert st_.contraction[1] >= st_.contraction[0] - 1e-12
+    assert st_.contraction_m[1] >= st_.contraction_m[0] - 1e-12
 
 
 @settings(max_examples=20, deadline=None)
@@ -212,12 +212,12 @@ def test_state_fields_and_shapes():
     p = np.linspace(0.0, P120PSI, 6)[:, None]
     f = np.array([0.0, 1.0])[None, :]
     st_ = IMPROVED.state(MUSCLE, p, f)
-    assert st_.contraction.shape == (6, 2) and st_.phase.shape == (6, 2)
+    assert st_.contraction_m.shape == (6, 2) and st_.phase.shape == (6, 2)
     assert st_.converged and st_.iterations > 0 and st_.residual < 1.0
-    np.testing.assert_allclose(st_.length, MUSCLE.length - st_.contraction)
+    np.testing.assert_allclose(st_.length_m, MUSCLE.length - st_.contraction_m)
     scalar = IMPROVED.state(MUSCLE, P100PSI)
-    assert scalar.contraction.shape == ()
-    assert float(scalar.contraction) == pytest.approx(float(IMPROVED.contraction(MUSCLE,
+    assert scalar.contraction_m.shape == ()
+    assert float(scalar.contraction_m) == pytest.approx(float(IMPROVED.contraction(MUSCLE,
                                                                                  P100PSI)))
 
 
@@ -240,11 +240,11 @@ def test_rod_limit_holds_large_loads_at_low_pressure():
     loads = np.array([f_rod * 1.1, 2.0, 4.0])
     st_ = IMPROVED.state(MUSCLE, np.zeros(3), loads)
     theta_lo = _const(MUSCLE).theta_lo
-    np.testing.assert_allclose(st_.braid_angle, theta_lo, atol=1e-9)
+    np.testing.assert_allclose(st_.braid_angle_rad, theta_lo, atol=1e-9)
     c = _const(MUSCLE)
     stretch = 1.0 + loads / (c.kb * math.cos(theta_lo))  # F_b ~ F at zero pressure
     expected = MUSCLE.length * math.cos(theta_lo) / c.cos0 * np.diff(stretch)
-    np.testing.assert_allclose(np.diff(st_.length), expected, rtol=0.02)
+    np.testing.assert_allclose(np.diff(st_.length_m), expected, rtol=0.02)
 
 
 def test_bracket_solver_matches_brentq():

@@ -80,15 +80,15 @@ def test_numbers_equal_the_library_for_the_same_case(report):
     p100 = CONDITIONS["p_100psi"].value * 1e3
     e = solve_equilibrium(PAPER_PROTOTYPE, p100, contraction)
     assert report.comparison("table1.1.deflection").softcath == pytest.approx(
-        e.iterations[0].deflection * 1e3, rel=1e-12)
-    assert report.comparison("table1.final.force").softcath == pytest.approx(e.force,
+        e.iterations[0].deflection_m * 1e3, rel=1e-12)
+    assert report.comparison("table1.final.force").softcath == pytest.approx(e.force_n,
                                                                              rel=1e-12)
     prof = planar_profile(15, 0.045, PAPER_PROTOTYPE.muscle_offset, 37.4e-3)
     assert report.comparison("fk.geometry_first").softcath == pytest.approx(
         math.hypot(prof.tip[0], prof.tip[1] - 0.045) * 1e3, rel=1e-12)
     pose = solve_pose(PAPER_PROTOTYPE, [413e3, p100, 0.0], contraction=contraction)
     assert report.comparison("fig18.angle").softcath == pytest.approx(
-        math.degrees(float(pose.bending_plane_angle_to_j)), rel=1e-12)
+        math.degrees(float(pose.bending_plane_angle_to_j_rad)), rel=1e-12)
 
 
 def test_timings_against_the_paper(report):

@@ -77,10 +77,10 @@ def test_discretised_rod_finds_the_closed_form_arc(kpa, start):
     p = np.array(kpa) * KPA
     rod = solve_rod(D, p, elements=40, start=start)
     assert rod.converged and rod.residual < 1e-8
-    assert_allclose(rod.tip, arc_tip(D, rod.forces), atol=1e-9)
+    assert_allclose(rod.tip_m, arc_tip(D, rod.forces_n), atol=1e-9)
     uni = uniform_result(D, solve_uniform(D, [p]), single=True)
-    assert_allclose(uni.tip, rod.tip, atol=1e-9)
-    assert_allclose(uni.forces, rod.forces, rtol=1e-8, atol=1e-10)
+    assert_allclose(uni.tip_m, rod.tip_m, atol=1e-9)
+    assert_allclose(uni.forces_n, rod.forces_n, rtol=1e-8, atol=1e-10)
 
 
 def test_tension_is_the_mpam_law_at_the_fibre_length():
@@ -89,15 +89,15 @@ def test_tension_is_the_mpam_law_at_the_fibre_length():
     rod = solve_rod(D, p)
     for k in range(3):
         # the fibre over the guided part is the MPAM (both 45 mm at rest)
-        assert rod.mpam_lengths[k] == pytest.approx(rod.fibre_lengths[k], rel=1e-14)
+        assert rod.mpam_lengths_m[k] == pytest.approx(rod.fibre_lengths_m[k], rel=1e-14)
         if p[k] > 0:
-            f = float(law.force(D.muscle, p[k], rod.mpam_lengths[k]))
-            assert rod.forces[k] == pytest.approx(f, rel=1e-8)
+            f = float(law.force(D.muscle, p[k], rod.mpam_lengths_m[k]))
+            assert rod.forces_n[k] == pytest.approx(f, rel=1e-8)
             # and the law, read the other way, gives that length at that force
-            c = float(law.contraction(D.muscle, p[k], rod.forces[k]))
-            assert D.muscle.length - c == pytest.approx(rod.mpam_lengths[k], abs=1e-10)
+            c = float(law.contraction(D.muscle, p[k], rod.forces_n[k]))
+            assert D.muscle.length - c == pytest.approx(rod.mpam_lengths_m[k], abs=1e-10)
         else:
-            assert rod.forces[k] == 0.0     # the ideal braid at 0 kPa pulls with nothing
+            assert rod.forces_n[k] == 0.0     # the ideal braid at 0 kPa pulls with nothing
 
 
 def test_small_tip_force_is_the_euler_bernoulli_cantilever():
@@ -105,8 +105,8 @@ def test_small_tip_force_is_the_euler_bernoulli_cantilever():
     rod = solve_rod(D, [0.0, 0.0, 0.0], tip_force_n=[f, 0.0, 0.0])
     ln = D.tip_link_length
     expected = f * (L0**3 / 3 + L0**2 * ln + L0 * ln**2) / D.flexural_rigidity
-    assert rod.catheter_tip[0] == pytest.approx(expected, rel=2e-3)
-    assert rod.tip[0] == pytest.approx(f * (L0**3 / 3 + L0**2 * ln / 2)
+    assert rod.catheter_tip_m[0] == pytest.approx(expected, rel=2e-3)
+    assert rod.tip_m[0] == pytest.approx(f * (L0**3 / 3 + L0**2 * ln / 2)
                                        / D.flexural_rigidity, rel=2e-3)
 
 
@@ -134,13 +134,13 @@ def test_large_tip_force_is_the_planar_elastica(force):
     rod = solve_rod(stiff, [0.0, 0.0, 0.0], tip_force_n=[force, 0.0, 0.0])
     assert rod.converged
     defl = np.linalg.norm(shoot(m0, True) - [0, 0, L0 + ln])
-    assert np.linalg.norm(rod.catheter_tip - shoot(m0, True)) < 1e-3 * defl
+    assert np.linalg.norm(rod.catheter_tip_m - shoot(m0, True)) < 1e-3 * defl
 
 
 def test_discretisation_converges_at_second_order():
     p, force = [689.4 * KPA, 0.0, 0.0], [0.0, 0.08, 0.0]
-    fine = solve_rod(D, p, tip_force_n=force, elements=320).catheter_tip
-    err = [np.linalg.norm(solve_rod(D, p, tip_force_n=force, elements=n).catheter_tip - fine)
+    fine = solve_rod(D, p, tip_force_n=force, elements=320).catheter_tip_m
+    err = [np.linalg.norm(solve_rod(D, p, tip_force_n=force, elements=n).catheter_tip_m - fine)
            for n in (10, 20, 40)]
     ratios = [err[0] / err[1], err[1] / err[2]]
     assert all(3.0 < r < 5.0 for r in ratios), (err, ratios)
@@ -156,11 +156,11 @@ def test_invariants_for_any_pressures(kpa):
     pose = uniform_result(D, solve_uniform(D, [p]), single=True)
     assert pose.converged
     law = rod_law(D)
-    taut = pose.forces > 0
-    expected = law.tension(p, pose.mpam_lengths)
-    assert_allclose(pose.forces, expected, rtol=1e-8, atol=1e-9)
-    assert np.all(pose.forces[~taut] == 0.0)
-    assert_allclose(pose.fibre_lengths, pose.mpam_lengths, rtol=1e-14)
+    taut = pose.forces_n > 0
+    expected = law.tension(p, pose.mpam_lengths_m)
+    assert_allclose(pose.forces_n, expected, rtol=1e-8, atol=1e-9)
+    assert np.all(pose.forces_n[~taut] == 0.0)
+    assert_allclose(pose.fibre_lengths_m, pose.mpam_lengths_m, rtol=1e-14)
 
 
 @settings(max_examples=15, deadline=None)
@@ -169,16 +169,16 @@ def test_deflection_grows_with_pressure(kpa, step, k):
     lo, hi = np.zeros(3), np.zeros(3)
     lo[k], hi[k] = kpa * KPA, (kpa + step) * KPA
     st_ = solve_uniform(D, [lo, hi])
-    a, b = uniform_result(D, st_).deflection
+    a, b = uniform_result(D, st_).deflection_m
     assert b > a
 
 
 def test_continuous_at_zero_pressure():
     straight = uniform_result(D, solve_uniform(D, [[0.0, 0.0, 0.0]]), single=True)
-    assert_allclose(straight.tip, [0, 0, L0], atol=0)
-    tips = [uniform_result(D, solve_uniform(D, [[p, 0.0, 0.0]]), single=True).tip
+    assert_allclose(straight.tip_m, [0, 0, L0], atol=0)
+    tips = [uniform_result(D, solve_uniform(D, [[p, 0.0, 0.0]]), single=True).tip_m
             for p in (1e-3, 1.0, 10.0)]
-    gaps = [np.linalg.norm(t - straight.tip) for t in tips]
+    gaps = [np.linalg.norm(t - straight.tip_m) for t in tips]
     # linear in the pressure near 0 (the ideal braid's force is P times geometry)
     assert gaps[0] < 1e-9
     assert gaps[2] / gaps[1] == pytest.approx(10.0, rel=0.05)
@@ -188,9 +188,9 @@ def test_continuous_at_zero_pressure():
 @given(st.floats(0.0, 827.0))
 def test_equal_pressures_120_degrees_apart_do_not_bend(kpa):
     pose = uniform_result(D120, solve_uniform(D120, [[kpa * KPA] * 3]), single=True)
-    assert np.hypot(*pose.tip[:2]) < 1e-12
+    assert np.hypot(*pose.tip_m[:2]) < 1e-12
     # ... but shorten the backbone by the three tensions over EA
-    assert pose.tip[2] == pytest.approx(L0 * (1 - pose.forces.sum() / D.axial_rigidity),
+    assert pose.tip_m[2] == pytest.approx(L0 * (1 - pose.forces_n.sum() / D.axial_rigidity),
                                         rel=1e-12)
 
 
@@ -202,19 +202,19 @@ def test_fast_table_is_within_its_measured_error_over_the_cube():
     p = rng.uniform(0, D.max_pressure, (200, 3))
     p[:50, 1] = 0.0
     ref = uniform_result(D, solve_uniform(D, p))
-    err = np.linalg.norm(table.tips(p) - ref.tip, axis=-1)
+    err = np.linalg.norm(table.tips(p) - ref.tip_m, axis=-1)
     assert err.max() <= 0.05e-3
     one = table.tip(list(p[7]))
     assert_allclose(one, table.tips(p[7:8])[0], atol=1e-15)
     pose = table.pose(p[7])
-    assert_allclose(pose.tip, one, atol=1e-15)
+    assert_allclose(pose.tip_m, one, atol=1e-15)
     assert pose.model == "rod" and pose.method == "fast"
 
 
 def test_blocked_tip_force_holds_the_tip_on_the_axis():
     res = blocked_tip_force(D, [827 * KPA, 0.0, 0.0])
     assert res.converged
-    assert np.hypot(*res.blocked.catheter_tip[:2]) < 1e-6
+    assert np.hypot(*res.blocked.catheter_tip_m[:2]) < 1e-6
     # the force acts against the bend, in the muscle's plane
     phi = D.muscle_angles[0]
     assert_allclose(res.blocked_force_vector_n[:2] / res.blocked_force_n,
@@ -224,7 +224,7 @@ def test_blocked_tip_force_holds_the_tip_on_the_axis():
     # the stiffness is the free tip's response to a small force
     small = solve_rod(D, [827 * KPA, 0, 0], tip_force_n=1e-3 * res.blocked_force_vector_n
                       / res.blocked_force_n)
-    moved = np.linalg.norm(small.catheter_tip[:2] - res.free.catheter_tip[:2])
+    moved = np.linalg.norm(small.catheter_tip_m[:2] - res.free.catheter_tip_m[:2])
     assert 1e-3 / moved == pytest.approx(res.stiffness_n_per_m, rel=0.02)
 
 
@@ -237,7 +237,7 @@ def test_models_share_one_interface():
         assert_allclose(tips[1], [0, 0, L0], atol=1e-12)
     pose = forward_pose(D, [689.4 * KPA, 0, 0], model="rod", fast=False,
                         tip_force_n=[0, 0, 0.01])
-    assert pose.model == "rod" and pose.catheter_tip.shape == (3,)
+    assert pose.model == "rod" and pose.catheter_tip_m.shape == (3,)
     with pytest.raises(InputError, match="tip force"):
         forward_pose(D, [0, 0, 0], model="paper", tip_force_n=[0.1, 0, 0])
     with pytest.raises(InputError):
@@ -375,7 +375,7 @@ def test_workspace_cli_on_the_rod(capsys, tmp_path):
     assert_allclose(list(w["directions_deg"].values()),
                     np.degrees(np.angle(np.exp(1j * np.asarray(D.muscle_angles)))), atol=1e-6)
     one = uniform_result(D, solve_uniform(D, [[827 * KPA, 0, 0]]), single=True)
-    assert reach[0] == pytest.approx(np.hypot(*one.tip[:2]) * 1e3, abs=0.05)
+    assert reach[0] == pytest.approx(np.hypot(*one.tip_m[:2]) * 1e3, abs=0.05)
 
 
 def test_fast_table_is_cached_on_disk(tmp_path, monkeypatch):
@@ -420,4 +420,4 @@ def test_fast_table_on_the_physical_law_is_within_the_target():
     p[100:200, 1:] = 0.0
     p[200:300, 2] = rng.uniform(40e3, 100e3, 100)        # the corners' band
     ref = uniform_result(PAPER_PROTOTYPE, solve_uniform(PAPER_PROTOTYPE, p))
-    assert np.linalg.norm(table.tips(p) - ref.tip, axis=-1).max() <= 0.05e-3
+    assert np.linalg.norm(table.tips(p) - ref.tip_m, axis=-1).max() <= 0.05e-3

@@ -340,9 +340,9 @@ def test_sweep_takes_the_rod_on_a_tiny_grid(tmp_path, capsys):
     pmax = base.max_pressure
     for i, d in enumerate(space.designs):
         alone = uniform_result(d, solve_uniform(d, np.diag(np.full(3, pmax))))
-        reach = np.hypot(alone.tip[:, 0], alone.tip[:, 1])
+        reach = np.hypot(alone.tip_m[:, 0], alone.tip_m[:, 1])
         assert res.table["max_radial_mm"][i] == pytest.approx(reach[0] * 1e3, rel=1e-12)
-        assert res.table["muscle_force_n"][i] == pytest.approx(alone.forces[0, 0], rel=1e-12)
+        assert res.table["muscle_force_n"][i] == pytest.approx(alone.forces_n[0, 0], rel=1e-12)
         assert res.table["hexagon_radius_mm"][i] >= reach.max() * 1e3 * (1 - 1e-12)
         tf = blocked_tip_force(d, [pmax, 0.0, 0.0], mpam_model="ideal").blocked_force_n
         assert res.table["tip_force_n"][i] == pytest.approx(tf, rel=1e-9)

@@ -70,8 +70,8 @@ def test_calibrated_cameras_measure_a_pose(distorted):
     rec = reconstruct_pair(res.rig, *render_pair(truth, backbone))
     # Calibration errors of a few hundredths of a pixel and millimetre add to the
     # reconstruction's own; the result stays inside the noise-free targets.
-    assert np.linalg.norm(rec.tip - backbone[-1]) < 0.3e-3
-    assert polyline_distance(rec.backbone, backbone).max() < 0.5e-3
+    assert np.linalg.norm(rec.tip_m - backbone[-1]) < 0.3e-3
+    assert polyline_distance(rec.backbone_m, backbone).max() < 0.5e-3
 
 
 def test_summary_and_board_order(distorted):

@@ -32,8 +32,8 @@ def test_example_pair_reconstructs_to_its_truth(name):
     assert list(truth["pressures_kpa"].values()) == list(EXAMPLE_CASES[name])
     rec = reconstruct_files(rig, folder / "left.png", folder / "right.png")
     backbone = np.array(truth["backbone_mm"]) * 1e-3
-    assert np.linalg.norm(rec.tip - backbone[-1]) < 0.3e-3
-    assert polyline_distance(rec.backbone, backbone).max() < 0.5e-3
+    assert np.linalg.norm(rec.tip_m - backbone[-1]) < 0.3e-3
+    assert polyline_distance(rec.backbone_m, backbone).max() < 0.5e-3
 
 
 def test_example_boards_calibrate_to_the_example_cameras():
@@ -64,11 +64,11 @@ def test_perturbed_pair_shows_the_models_error(name):
     assert truth["device"]["scaled_fields"] == scale
     rec = reconstruct_files(rig, folder / "left.png", folder / "right.png")
     backbone = np.array(truth["backbone_mm"]) * 1e-3
-    assert np.linalg.norm(rec.tip - backbone[-1]) < 0.3e-3  # the pipeline still measures well
+    assert np.linalg.norm(rec.tip_m - backbone[-1]) < 0.3e-3  # the pipeline still measures well
     comp = compare_pose(PAPER_PROTOTYPE, np.array(kpa) * 1e3, rec)
     # The nominal model is off by what the device differs: the tip error is the distance
     # between the two forward-kinematics tips (the truth and the nominal), to the
     # pipeline's 0.3 mm, and it is millimetres, not the hundredths of the cases above.
-    assert comp.tip_error == pytest.approx(np.linalg.norm(backbone[-1] - comp.model_tip),
+    assert comp.tip_error_m == pytest.approx(np.linalg.norm(backbone[-1] - comp.model_tip_m),
                                            abs=0.3e-3)
-    assert comp.tip_error > 3e-3
+    assert comp.tip_error_m > 3e-3

@@ -73,14 +73,14 @@ def rendered():
 def test_noise_free_round_trip(rendered, case):
     truth, (left, right) = rendered[case]
     rec = reconstruct_pair(RIGS[case[0]], left, right)
-    tip_err = np.linalg.norm(rec.tip - truth[-1])
-    point_err = polyline_distance(rec.backbone, truth)
+    tip_err = np.linalg.norm(rec.tip_m - truth[-1])
+    point_err = polyline_distance(rec.backbone_m, truth)
     assert tip_err < 0.3e-3          # target: 0.3 mm at the tip
     assert point_err.max() < 0.5e-3  # target: every backbone point within 0.5 mm
     # The curve runs the whole way: from the base (the origin) to the tip.
-    assert np.linalg.norm(rec.backbone[0] - truth[0]) < 0.5e-3
-    assert_allclose(rec.backbone[-1], rec.tip, atol=1e-9)
-    assert abs(rec.length - L0) < 0.5e-3
+    assert np.linalg.norm(rec.backbone_m[0] - truth[0]) < 0.5e-3
+    assert_allclose(rec.backbone_m[-1], rec.tip_m, atol=1e-9)
+    assert abs(rec.length_m - L0) < 0.5e-3
     assert rec.reprojection_error_px < 0.5
     assert rec.tip_epipolar_error_px < 0.5
     assert rec.converged
@@ -94,15 +94,15 @@ def test_forward_kinematics_pose_round_trip_and_compare():
     p = np.array([689.4e3, 0.0, 0.0])
     pose = solve_pose(PAPER_PROTOTYPE, p)
     rig = RIGS["front"]
-    left, right = render_pair(rig, pose.backbone)
+    left, right = render_pair(rig, pose.backbone_m)
     rec = reconstruct_pair(rig, left, right)
     comp = compare_pose(PAPER_PROTOTYPE, p, rec)
     # The measurement of the model's own pose must agree with the model to the
     # reconstruction's accuracy (targets above), far inside the paper's ~1 mm.
-    assert comp.tip_error < 0.3e-3
-    assert comp.max_error < 0.5e-3
+    assert comp.tip_error_m < 0.3e-3
+    assert comp.max_error_m < 0.5e-3
     assert comp.model_converged
-    assert_allclose(comp.model_tip, pose.tip)
+    assert_allclose(comp.model_tip_m, pose.tip_m)
 
 
 def test_compare_sees_a_wrong_model():
@@ -112,8 +112,8 @@ def test_compare_sees_a_wrong_model():
     rec = reconstruct_pair(rig, *render_pair(rig, truth))
     other = truth + np.array([0.0, 0.0, 2e-3])  # the same curve lifted by 2 mm
     comp = compare_with_model(rec, other)
-    assert abs(comp.tip_error - 2e-3) < 0.3e-3
-    assert 1.0e-3 < comp.max_error < 2.5e-3
+    assert abs(comp.tip_error_m - 2e-3) < 0.3e-3
+    assert 1.0e-3 < comp.max_error_m < 2.5e-3
 
 
 def test_realistic_noise_blur_and_lighting(rendered):
@@ -125,16 +125,16 @@ def test_realistic_noise_blur_and_lighting(rendered):
         left, right = render_pair(rig, truth, scene, noise_sigma=5.0, blur_sigma_px=1.0,
                                   seed=7)
         rec = reconstruct_pair(rig, left, right)
-        assert np.linalg.norm(rec.tip - truth[-1]) < 1e-3            # target: 1 mm
-        assert polyline_distance(rec.backbone, truth).max() < 1e-3   # target: 1 mm
+        assert np.linalg.norm(rec.tip_m - truth[-1]) < 1e-3            # target: 1 mm
+        assert polyline_distance(rec.backbone_m, truth).max() < 1e-3   # target: 1 mm
 
 
 def test_lens_distortion_round_trip():
     rig = synthetic_rig(dist=(-0.08, 0.05, 0.0005, -0.0005, 0.0))
     truth = _arc(1.0, 219.0)
     rec = reconstruct_pair(rig, *render_pair(rig, truth))
-    assert np.linalg.norm(rec.tip - truth[-1]) < 0.3e-3
-    assert polyline_distance(rec.backbone, truth).max() < 0.5e-3
+    assert np.linalg.norm(rec.tip_m - truth[-1]) < 0.3e-3
+    assert polyline_distance(rec.backbone_m, truth).max() < 0.5e-3
 
 
 def test_detection_traces_the_projected_axis(rendered):
@@ -159,10 +159,10 @@ def test_depth_solver_carries_depth_over_an_unseen_part():
     every = np.arange(len(X))
     sol = solve_depths(center, rays, every, lam, tip, 1e-3)
     assert sol.converged and sol.iterations <= 15
-    assert np.abs(np.linalg.norm(sol.points - X, axis=1)).max() < 0.05e-3
+    assert np.abs(np.linalg.norm(sol.points_m - X, axis=1)).max() < 0.05e-3
     half = every[: len(X) // 2]
     sol = solve_depths(center, rays, half, lam[half], tip, 1e-3)
-    assert np.abs(np.linalg.norm(sol.points - X, axis=1)).max() < 0.5e-3
+    assert np.abs(np.linalg.norm(sol.points_m - X, axis=1)).max() < 0.5e-3
 
 
 def test_epipolar_matching_finds_true_partners():

@@ -33,34 +33,34 @@ def test_endoscope_tracker_finds_the_rendered_tip(noise, blur):
     scene = Scene(tube=False)
     for k, pose in enumerate(_poses()):
         tracker = TipTracker(cam, scene.marker_radius)
-        obs = tracker.update(_image(cam, pose.backbone, scene, noise, blur, k))
+        obs = tracker.update(_image(cam, pose.backbone_m, scene, noise, blur, k))
         assert obs is not None and obs.mode == "detect"
         # the ray points at the ball's centre: at the true height it lands on the true tip,
         # within half the closed loop's 0.3 mm error target (the rest is the controller's)
-        xy = front_view_tip(obs, cam, float(pose.tip[2]))
-        assert np.linalg.norm(xy - pose.tip[:2]) < 0.15e-3, (PRESSURES_KPA[k], xy, pose.tip)
+        xy = front_view_tip(obs, cam, float(pose.tip_m[2]))
+        assert np.linalg.norm(xy - pose.tip_m[:2]) < 0.15e-3, (PRESSURES_KPA[k], xy, pose.tip_m)
         # and its image point is the projection of the true tip (a pixel is 0.3-0.4 mm there)
-        assert np.linalg.norm(obs.uv - cam.project(pose.tip)) < 0.5
+        assert np.linalg.norm(obs.uv_px - cam.project(pose.tip_m)) < 0.5
         # the monocular range from the ball's apparent size is coarse but honest
-        assert abs(obs.range_m - np.linalg.norm(pose.tip)) < 2e-3
+        assert abs(obs.range_m - np.linalg.norm(pose.tip_m)) < 2e-3
         # a second frame is tracked in the window, with the same answer
-        obs2 = tracker.update(_image(cam, pose.backbone, scene, noise, blur, 100 + k))
+        obs2 = tracker.update(_image(cam, pose.backbone_m, scene, noise, blur, 100 + k))
         assert obs2 is not None and obs2.mode == "track"
-        assert np.linalg.norm(front_view_tip(obs2, cam, float(pose.tip[2])) - xy) < 0.05e-3
+        assert np.linalg.norm(front_view_tip(obs2, cam, float(pose.tip_m[2])) - xy) < 0.05e-3
 
 
 def test_front_view_tip_with_a_height_function():
     cam = endoscope_camera()
     pose = solve_pose(PAPER_PROTOTYPE, [700e3, 0, 300e3])
-    obs = TipTracker(cam).update(render_view(cam, pose.backbone, Scene(tube=False)))
+    obs = TipTracker(cam).update(render_view(cam, pose.backbone_m, Scene(tube=False)))
     calls = []
 
     def height(xy):
         calls.append(xy)
-        return float(pose.tip[2])
+        return float(pose.tip_m[2])
 
     xy = front_view_tip(obs, cam, height)
-    assert np.linalg.norm(xy - pose.tip[:2]) < 0.15e-3
+    assert np.linalg.norm(xy - pose.tip_m[:2]) < 0.15e-3
     assert len(calls) >= 2
 
 
@@ -70,19 +70,19 @@ def test_stereo_tracker_triangulates_the_tip():
     for pose in _poses()[1:5]:
         obs = []
         for k, cam in enumerate((rig.left, rig.right)):
-            obs.append(TipTracker(cam).update(_image(cam, pose.backbone, scene, 5.0, 1.0, k)))
+            obs.append(TipTracker(cam).update(_image(cam, pose.backbone_m, scene, 5.0, 1.0, k)))
         assert all(o is not None for o in obs)
         tip = stereo_tip(rig, obs[0], obs[1])
         # the tube in front of part of the ball is left out of the outline; the bound is
         # docs/vision.md's target for the tip of a full reconstruction, 0.3 mm
-        assert np.linalg.norm(tip - pose.tip) < 0.3e-3, (tip, pose.tip)
+        assert np.linalg.norm(tip - pose.tip_m) < 0.3e-3, (tip, pose.tip_m)
 
 
 def test_a_hidden_mark_is_lost_not_guessed_and_found_again():
     cam = endoscope_camera()
     pose = solve_pose(PAPER_PROTOTYPE, [500e3, 0, 0])
-    seen = render_view(cam, pose.backbone, Scene(tube=False))
-    hidden = render_view(cam, pose.backbone, Scene(tube=False, marker=False))
+    seen = render_view(cam, pose.backbone_m, Scene(tube=False))
+    hidden = render_view(cam, pose.backbone_m, Scene(tube=False, marker=False))
     tracker = TipTracker(cam)
     assert tracker.update(seen) is not None
     assert tracker.update(degrade(hidden, noise_sigma=5.0, seed=1)) is None
@@ -92,7 +92,7 @@ def test_a_hidden_mark_is_lost_not_guessed_and_found_again():
     assert back is not None and back.mode == "detect" and tracker.lost_frames == 0
     # half the mark covered (a dark object in front of it): lost, not a shifted centre
     covered = seen.copy()
-    u = int(round(back.uv[0]))
+    u = int(round(back.uv_px[0]))
     covered[:, u:] = hidden[:, u:]
     assert tracker.update(covered) is None
 

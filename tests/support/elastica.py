@@ -394,8 +394,8 @@ def study(design: EndEffectorDesign | None = None, elements=(10, 20, 40, 80), ou
     rows = {}
     for name, (p, f) in CASES.items():
         ours = solve_rod(design, np.array(p), tip_force_n=np.array(f) if any(f) else None)
-        defl = float(np.linalg.norm(ours.tip - top))
-        row = {"ours_mm": defl * 1e3, "forces_n": [float(t) for t in ours.forces]}
+        defl = float(np.linalg.norm(ours.tip_m - top))
+        row = {"ours_mm": defl * 1e3, "forces_n": [float(t) for t in ours.forces_n]}
         for clamp in ("matched", "node"):
             for law in (True, False):
                 if not law and clamp == "node":
@@ -404,10 +404,10 @@ def study(design: EndEffectorDesign | None = None, elements=(10, 20, 40, 80), ou
                 tips = []
                 for n in ns:
                     t0 = time.process_time()
-                    r = relax(design, tensions=ours.forces, tip_force_n=f, elements=n,
+                    r = relax(design, tensions=ours.forces_n, tip_force_n=f, elements=n,
                               clamp=clamp, linear_law=law)
                     tips.append(r.tip_m)
-                    err = float(np.linalg.norm(r.tip_m - ours.tip)) / defl
+                    err = float(np.linalg.norm(r.tip_m - ours.tip_m)) / defl
                     key = f"{clamp}{'' if law else '-own-law'}"
                     row.setdefault(key, []).append(
                         {"elements": n, "deflection_mm": float(np.linalg.norm(r.tip_m - top)) * 1e3,
@@ -419,7 +419,7 @@ def study(design: EndEffectorDesign | None = None, elements=(10, 20, 40, 80), ou
                     ext = extrapolate(tips[-2], tips[-1], order)
                     row[f"{clamp}-extrapolated"] = {
                         "deflection_mm": float(np.linalg.norm(ext - top)) * 1e3,
-                        "error_pct": 100 * float(np.linalg.norm(ext - ours.tip)) / defl}
+                        "error_pct": 100 * float(np.linalg.norm(ext - ours.tip_m)) / defl}
         rows[name] = row
     out("\n| case | softcath (mm) | PyElastica, " + f"{elements[-1]} el. (mm) | difference "
         "| extrapolated (mm) | difference |\n|---|---|---|---|---|---|")

@@ -449,7 +449,7 @@ class CameraServo:
         if not ok:
             return
         meta = {"exposed_s": round(exposed, 4),
-                "marker_px": None if obs is None else [round(float(c), 2) for c in obs.uv],
+                "marker_px": None if obs is None else [round(float(c), 2) for c in obs.uv_px],
                 "target_px": self.target_to_pixel(target),
                 "image_size_px": list(self.camera.image_size)}
         with self._lock:

@@ -208,8 +208,8 @@ def predict_figure(design: EndEffectorDesign, figure: Figure, law=None) -> float
         si = figure.force_n * design.beam_length ** 3 / (3.0 * design.flexural_rigidity)
     elif figure.kind in ("tip_deflection", "tip_lateral"):
         pose = rod_pose(design, [v * KPA for v in figure.pressures_kpa], name)
-        si = float(pose.deflection) if figure.kind == "tip_deflection" else \
-            float(np.hypot(*np.asarray(pose.tip)[:2]))
+        si = float(pose.deflection_m) if figure.kind == "tip_deflection" else \
+            float(np.hypot(*np.asarray(pose.tip_m)[:2]))
     else:
         from ..kinematics.contact import blocked_tip_force
 

@@ -226,7 +226,7 @@ def _tip_prediction(design, model, pressures: np.ndarray):
         return model.contraction(muscle, p, f)
 
     res = solve_pose(design, pressures, contraction=contraction, polylines=False)
-    return np.asarray(res.tip, dtype=float), np.asarray(res.converged, dtype=bool)
+    return np.asarray(res.tip_m, dtype=float), np.asarray(res.converged, dtype=bool)
 
 
 def _tip_residual(design, model, table: TipTable) -> tuple[np.ndarray, np.ndarray]:
@@ -284,7 +284,7 @@ def residuals_reference(design: EndEffectorDesign, model, datasets) -> list[np.n
             for k in range(len(d)):
                 pose = solve_pose(design, [float(v) for v in d.pressures[k]],
                                   contraction=contraction)
-                diff = [float(pose.tip[i]) - float(d.tip[k, i]) for i in range(3)]
+                diff = [float(pose.tip_m[i]) - float(d.tip[k, i]) for i in range(3)]
                 rows.append(diff if d.has_z else diff[:2])
             out.append(np.array(rows))
     return out

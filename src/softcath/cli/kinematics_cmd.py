@@ -47,9 +47,9 @@ def _tip_force_arg(args: argparse.Namespace):
 
 def _muscle_fields(design, pose, p_kpa) -> dict:
     """Per muscle R, G, B: pressure, force, fibre length along the pose, MPAM length."""
-    fibre = np.asarray(pose.fibre_length()) * design.muscle.length / design.backbone_length
-    mpam = np.asarray(pose.mpam_length(design.muscle.length))
-    return {name: {"pressure_kpa": p_kpa[k], "force_n": float(pose.forces[k]),
+    fibre = np.asarray(pose.fibre_length_m()) * design.muscle.length / design.backbone_length
+    mpam = np.asarray(pose.mpam_length_m(design.muscle.length))
+    return {name: {"pressure_kpa": p_kpa[k], "force_n": float(pose.forces_n[k]),
                    "fibre_length_mm": float(fibre[k]) / MM,
                    "mpam_length_mm": float(mpam[k]) / MM}
             for k, name in enumerate(MUSCLE_NAMES)}
@@ -93,23 +93,23 @@ def _fk(args: argparse.Namespace) -> Output:
                                    combine=combine)
         pose = model.pose(design, [v * KPA for v in p_kpa])
         mpam_name = default_model_name(design)
-    angle = float(pose.bending_plane_angle_to_j)
+    angle = float(pose.bending_plane_angle_to_j_rad)
     # The sum of the segment lengths: l0 for one muscle and for combine="moment";
     # the paper's construction stretches or shortens it (docs/kinematics.md); the
     # rod shortens under the muscles' compression (EA).
-    length = float(np.sum(np.linalg.norm(np.diff(pose.backbone, axis=0), axis=1)))
+    length = float(np.sum(np.linalg.norm(np.diff(pose.backbone_m, axis=0), axis=1)))
     muscles = _muscle_fields(design, pose, p_kpa)
     for k, name in enumerate(MUSCLE_NAMES):
         e = pose.equilibria[k] if pose.equilibria is not None else None
         if e is None:
             continue
         muscles[name].update({
-            "iterations": [{"force_n": s.force, "contraction_mm": s.contraction / MM,
-                            "deflection_mm": s.deflection / MM, "force_star_n": s.force_star}
+            "iterations": [{"force_n": s.force_n, "contraction_mm": s.contraction_m / MM,
+                            "deflection_mm": s.deflection_m / MM, "force_star_n": s.force_star_n}
                            for s in e.iterations],
-            "contraction_mm": e.contraction / MM,
-            "muscle_length_mm": e.muscle_length / MM,
-            "deflection_mm": e.deflection / MM,
+            "contraction_mm": e.contraction_m / MM,
+            "muscle_length_mm": e.muscle_length_m / MM,
+            "deflection_mm": e.deflection_m / MM,
             "converged": e.converged,
         })
     if pose.model == "paper":
@@ -125,20 +125,20 @@ def _fk(args: argparse.Namespace) -> Output:
         "segments": pose.segments,
         "mpam_model": mpam_name,
         "tip_force_n": None if force is None else force.tolist(),
-        "tip_mm": _mm(pose.tip),
-        "catheter_tip_mm": None if pose.catheter_tip is None else _mm(pose.catheter_tip),
+        "tip_mm": _mm(pose.tip_m),
+        "catheter_tip_mm": None if pose.catheter_tip_m is None else _mm(pose.catheter_tip_m),
         "tangent": pose.tangent.tolist(),
-        "deflection_mm": float(pose.deflection) / MM,
-        "radial_mm": float(np.hypot(*pose.tip[:2])) / MM,
+        "deflection_mm": float(pose.deflection_m) / MM,
+        "radial_mm": float(np.hypot(*pose.tip_m[:2])) / MM,
         "converged": bool(pose.converged),
         "residual": residual,
         "at_geometric_limit": bool(pose.at_limit),
-        "equivalent_force_n": float(pose.equivalent_force),
+        "equivalent_force_n": float(pose.equivalent_force_n),
         "backbone_length_mm": length / MM,
         "bending_plane": {"l": float(pose.bending_plane[0]), "m": float(pose.bending_plane[1]),
                           "angle_to_j_deg": None if np.isnan(angle) else float(np.degrees(angle))},
-        "backbone_mm": _mm(pose.backbone),
-        "muscle_polylines_mm": {name: _mm(pose.muscles[k])
+        "backbone_mm": _mm(pose.backbone_m),
+        "muscle_polylines_mm": {name: _mm(pose.muscles_m[k])
                                 for k, name in enumerate(MUSCLE_NAMES)},
         "muscles": muscles,
     }
@@ -203,10 +203,10 @@ def _tip_force(args: argparse.Namespace) -> Output:
         "blocked_tip_force_n": res.blocked_force_n,
         "blocked_tip_force_vector_n": res.blocked_force_vector_n.tolist(),
         "tip_stiffness_n_per_mm": res.stiffness_n_per_m * MM,
-        "free_catheter_tip_mm": _mm(res.free.catheter_tip),
-        "free_tip_mm": _mm(res.free.tip),
-        "blocked_catheter_tip_mm": _mm(res.blocked.catheter_tip),
-        "blocked_muscle_forces_n": dict(zip(MUSCLE_NAMES, res.blocked.forces.tolist(),
+        "free_catheter_tip_mm": _mm(res.free.catheter_tip_m),
+        "free_tip_mm": _mm(res.free.tip_m),
+        "blocked_catheter_tip_mm": _mm(res.blocked.catheter_tip_m),
+        "blocked_muscle_forces_n": dict(zip(MUSCLE_NAMES, res.blocked.forces_n.tolist(),
                                             strict=True)),
         "converged": res.converged,
     }
@@ -222,10 +222,10 @@ def _tip_force(args: argparse.Namespace) -> Output:
     if force is not None:
         pose = solve_rod(design, p, tip_force_n=force, mpam_model=args.mpam_model)
         data["under_tip_force"] = {"tip_force_n": force.tolist(),
-                                   "tip_mm": _mm(pose.tip),
-                                   "catheter_tip_mm": _mm(pose.catheter_tip),
+                                   "tip_mm": _mm(pose.tip_m),
+                                   "catheter_tip_mm": _mm(pose.catheter_tip_m),
                                    "muscle_forces_n": dict(zip(MUSCLE_NAMES,
-                                                               pose.forces.tolist(),
+                                                               pose.forces_n.tolist(),
                                                                strict=True)),
                                    "converged": bool(pose.converged)}
         rows.append((f"catheter tip under {np.round(force, 4).tolist()} N (mm)",
@@ -248,16 +248,16 @@ def _workspace(args: argparse.Namespace) -> Output:
         ws = workspace(design, samples=args.samples, method=method, combine=combine)
     pairs = ("RG", "GB", "BR")
     data = {
-        "A_mm": dict(zip(MUSCLE_NAMES, _mm(ws.A), strict=True)),
-        "directions_deg": dict(zip(MUSCLE_NAMES, np.degrees(ws.directions).tolist(),
+        "A_mm": dict(zip(MUSCLE_NAMES, _mm(ws.A_m), strict=True)),
+        "directions_deg": dict(zip(MUSCLE_NAMES, np.degrees(ws.directions_rad).tolist(),
                                    strict=True)),
-        "hexagon_mm": _mm(ws.hexagon),
-        "max_deflection_mm": ws.max_deflection / MM,
-        "max_radial_mm": ws.max_radial / MM,
-        "pair_corners_mm": dict(zip(pairs, _mm(ws.pair_corners), strict=True)),
+        "hexagon_mm": _mm(ws.hexagon_m),
+        "max_deflection_mm": ws.max_deflection_m / MM,
+        "max_radial_mm": ws.max_radial_m / MM,
+        "pair_corners_mm": dict(zip(pairs, _mm(ws.pair_corners_m), strict=True)),
         "max_pressure_kpa": design.max_pressure / KPA,
         "samples_per_axis": args.samples,
-        "pressure_pairs": int(ws.pressures.shape[0]),
+        "pressure_pairs": int(ws.pressures_pa.shape[0]),
         "model": args.model,
         "method": method if args.model == "paper" else "fast",
         "combine": ws.combine,

@@ -105,13 +105,13 @@ def _contraction(args) -> Output:
         "length_mm": muscle.length / MM,
         "pressure_kpa": p / KPA,
         "force_n": f,
-        "contraction_mm": float(st.contraction) / MM,
-        "final_length_mm": float(st.length) / MM,
-        "contraction_percent": float(st.contraction) / muscle.length * 100.0,
-        "braid_angle_deg": math.degrees(float(st.braid_angle)),
+        "contraction_mm": float(st.contraction_m) / MM,
+        "final_length_mm": float(st.length_m) / MM,
+        "contraction_percent": float(st.contraction_m) / muscle.length * 100.0,
+        "braid_angle_deg": math.degrees(float(st.braid_angle_rad)),
         "phase": str(st.phase),
-        "critical_pressure_kpa": float(st.critical_pressure) / KPA,
-        "contact_pressure_kpa": float(st.contact_pressure) / KPA,
+        "critical_pressure_kpa": float(st.critical_pressure_pa) / KPA,
+        "contact_pressure_kpa": float(st.contact_pressure_pa) / KPA,
         "converged": st.converged,
         "iterations": st.iterations,
     }
@@ -125,9 +125,9 @@ def _contraction(args) -> Output:
                         f"{stretched})"),
         ("final length", f"{data['final_length_mm']:.4f} mm"),
         ("braid angle", f"{data['braid_angle_deg']:.3f} deg"),
-        *_phase_rows(data, tube=math.isfinite(float(st.contact_pressure))),
+        *_phase_rows(data, tube=math.isfinite(float(st.contact_pressure_pa))),
     ]
-    if math.isfinite(float(st.contact_pressure)):
+    if math.isfinite(float(st.contact_pressure_pa)):
         rows.append(("contact pressure", f"{data['contact_pressure_kpa']:.4g} kPa"))
     rows.append(("converged", f"{st.converged} ({st.iterations} iterations)"))
     return Output(data, format_table(rows))
@@ -216,11 +216,11 @@ def _stiffness(args) -> Output:
         "model": model.name,
         "length_mm": muscle.length / MM,
         "pressure_kpa": p / KPA,
-        "stiffness_n_per_mm": curve.tangent * MM,
-        "secant_stiffness_n_per_mm": curve.secant * MM,
+        "stiffness_n_per_mm": curve.tangent_n_per_m * MM,
+        "secant_stiffness_n_per_mm": curve.secant_n_per_m * MM,
         "max_force_n": fmax,
-        "force_n": curve.force,
-        "displacement_mm": curve.displacement / MM,
+        "force_n": curve.force_n,
+        "displacement_mm": curve.displacement_m / MM,
         "paper_model_stiffness_n_per_mm": paper("mpam.stiffness_model").value,
         "paper_measured_stiffness_n_per_mm": paper("mpam.stiffness_measured").value,
     }
@@ -228,8 +228,8 @@ def _stiffness(args) -> Output:
         ("model", model.name),
         ("length", f"{muscle.length / MM:g} mm"),
         ("pressure", f"{p / KPA:g} kPa"),
-        ("stiffness at zero load", f"{curve.tangent * MM:.4g} N/mm"),
-        (f"secant stiffness to {fmax:g} N", f"{curve.secant * MM:.4g} N/mm"),
+        ("stiffness at zero load", f"{curve.tangent_n_per_m * MM:.4g} N/mm"),
+        (f"secant stiffness to {fmax:g} N", f"{curve.secant_n_per_m * MM:.4g} N/mm"),
         ("paper, model (Fig. 8)", f"{paper('mpam.stiffness_model').value} N/mm"),
         ("paper, measured (Fig. 8)", f"{paper('mpam.stiffness_measured').value} N/mm"),
     ])
@@ -240,10 +240,10 @@ def _stiffness(args) -> Output:
         for name in MODELS:
             try:
                 curves[name] = stiffness_curve(get_model(name), muscle, p, fmax,
-                                               n).displacement / MM
+                                               n).displacement_m / MM
             except (InputError, ArithmeticError):  # pragma: no cover - a model out of range
                 continue
-        out = plot_stiffness(muscle, args.plot, p / KPA, curve.force, curves)
+        out = plot_stiffness(muscle, args.plot, p / KPA, curve.force_n, curves)
         data["plot"] = str(out)
         text += f"\n\nplot written to {out}"
     return Output(data, text)

@@ -115,15 +115,15 @@ def _settings(args):
 
 def _reconstruction_data(rec) -> dict:
     return {
-        "tip_mm": _mm(rec.tip),
-        "backbone_mm": _mm(rec.backbone),
+        "tip_mm": _mm(rec.tip_m),
+        "backbone_mm": _mm(rec.backbone_m),
         "reprojection_error_px": rec.reprojection_error_px,
         "tip_reprojection_error_px": rec.tip_reprojection_error_px,
         "tip_epipolar_error_px": rec.tip_epipolar_error_px,
         "matched_fraction": rec.matched_fraction,
-        "length_mm": rec.length / MM,
-        "tip_deflection_mm": rec.tip_deflection / MM,
-        "bending_plane_deg": float(np.degrees(rec.bending_plane)),
+        "length_mm": rec.length_m / MM,
+        "tip_deflection_mm": rec.tip_deflection_m / MM,
+        "bending_plane_deg": float(np.degrees(rec.bending_plane_rad)),
         "marker_px": {"left": rec.left.marker_px.tolist(), "right": rec.right.marker_px.tolist()},
         "converged": rec.converged,
         "iterations": rec.iterations,
@@ -179,13 +179,14 @@ def _compare(args: argparse.Namespace) -> Output:
     comp = compare_pose(design, pa, rec, method=args.method)
     data = {
         "pressures_kpa": kpa,
-        "tip_error_mm": comp.tip_error / MM,
-        "max_error_mm": comp.max_error / MM,
-        "rms_error_mm": comp.rms_error / MM,
-        "errors_mm": _mm(comp.errors),
-        "measured": {"tip_mm": _mm(comp.measured_tip), "backbone_mm": _mm(comp.measured_backbone),
+        "tip_error_mm": comp.tip_error_m / MM,
+        "max_error_mm": comp.max_error_m / MM,
+        "rms_error_mm": comp.rms_error_m / MM,
+        "errors_mm": _mm(comp.errors_m),
+        "measured": {"tip_mm": _mm(comp.measured_tip_m),
+                     "backbone_mm": _mm(comp.measured_backbone_m),
                      "reprojection_error_px": rec.reprojection_error_px},
-        "model": {"tip_mm": _mm(comp.model_tip), "backbone_mm": _mm(comp.model_backbone),
+        "model": {"tip_mm": _mm(comp.model_tip_m), "backbone_mm": _mm(comp.model_backbone_m),
                   "method": args.method, "converged": comp.model_converged},
     }
     if args.plot:
@@ -244,7 +245,7 @@ def _render(args: argparse.Namespace) -> Output:
 
         kpa, pa = _pressures(args, design)
         pose = solve_pose(design, pa)
-        backbone = pose.backbone
+        backbone = pose.backbone_m
         truth["pressures_kpa"] = kpa
         truth["model_converged"] = bool(pose.converged)
     truth["backbone_mm"] = _mm(backbone)

@@ -103,7 +103,7 @@ class KinematicsForward:
             check_pressures(self.design, p)
             return self._table().tips(p), np.ones(p.shape[0], dtype=bool)
         res = self._solve(self.design, p, method=self.method, polylines=False)
-        return (np.asarray(res.tip, dtype=float).reshape(-1, 3),
+        return (np.asarray(res.tip_m, dtype=float).reshape(-1, 3),
                 np.asarray(res.converged, bool).reshape(-1))
 
     def tips(self, pressures_pa: np.ndarray) -> np.ndarray:
@@ -115,5 +115,5 @@ class KinematicsForward:
 
     def pose(self, pressures_pa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         res = self._result(np.asarray(pressures_pa, dtype=float).reshape(3))
-        return (np.asarray(res.tip, dtype=float).reshape(3),
-                np.asarray(res.backbone, dtype=float))
+        return (np.asarray(res.tip_m, dtype=float).reshape(3),
+                np.asarray(res.backbone_m, dtype=float))

@@ -123,9 +123,9 @@ def solve_rows(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings,
                                          tolerance=opts.tolerance,
                                          max_iterations=opts.max_iterations,
                                          accelerate=opts.accelerate, table=opts.table)
-        forces[sel, k] = res.force
-        contr[sel, k] = res.contraction
-        u[sel, k] = res.muscle_length / design.backbone_length
+        forces[sel, k] = res.force_n
+        contr[sel, k] = res.contraction_m
+        u[sel, k] = res.muscle_length_m / design.backbone_length
         conv[sel] &= res.converged
         b, m = planar_profiles(design, method, u[sel, k], last)
         if sel.size == rows:
@@ -156,11 +156,11 @@ def solve_chunk(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings,
     tan = back[:, -1] - back[:, -2]
     tan = tan / np.linalg.norm(tan, axis=-1, keepdims=True)
     defl = np.linalg.norm(tip - np.array([0.0, 0.0, design.backbone_length]), axis=-1)
-    return {"tip": tip, "tangent": tan, "deflection": defl,
-            "backbone": back if polylines else None,
-            "muscles": musc if polylines and muscles else None,
-            "converged": conv & ~lim, "bending_plane": plane, "forces": forces,
-            "contractions": contr, "equivalent_force": feq, "at_limit": lim}
+    return {"tip_m": tip, "tangent": tan, "deflection_m": defl,
+            "backbone_m": back if polylines else None,
+            "muscles_m": musc if polylines and muscles else None,
+            "converged": conv & ~lim, "bending_plane": plane, "forces_n": forces,
+            "contractions_m": contr, "equivalent_force_n": feq, "at_limit": lim}
 
 
 def solve_batch(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings, *,
@@ -180,13 +180,13 @@ def solve_batch(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings, *
         n = design.segments
         empty = np.zeros((0, 3))
         return PoseResult(
-            pressures=p, tip=empty, tangent=empty, deflection=np.zeros(0),
-            backbone=np.zeros((0, n + 1, 3)) if polylines else None,
-            muscles=np.zeros((0, 3, n + 1, 3)) if polylines and muscles else None,
-            converged=np.zeros(0, dtype=bool), bending_plane=np.zeros((0, 2)), forces=empty,
-            contractions=empty, method=opts.method, segments=n, combine=opts.combine,
-            equivalent_force=np.zeros(0), at_limit=np.zeros(0, dtype=bool))
+            pressures_pa=p, tip_m=empty, tangent=empty, deflection_m=np.zeros(0),
+            backbone_m=np.zeros((0, n + 1, 3)) if polylines else None,
+            muscles_m=np.zeros((0, 3, n + 1, 3)) if polylines and muscles else None,
+            converged=np.zeros(0, dtype=bool), bending_plane=np.zeros((0, 2)), forces_n=empty,
+            contractions_m=empty, method=opts.method, segments=n, combine=opts.combine,
+            equivalent_force_n=np.zeros(0), at_limit=np.zeros(0, dtype=bool))
     fields = {k: (np.concatenate([c[k] for c in chunks]) if len(chunks) > 1 else chunks[0][k])
-              for k in chunks[0] if k not in ("backbone", "muscles")}
-    return PoseResult(pressures=p, backbone=big_back, muscles=big_musc, method=opts.method,
+              for k in chunks[0] if k not in ("backbone_m", "muscles_m")}
+    return PoseResult(pressures_pa=p, backbone_m=big_back, muscles_m=big_musc, method=opts.method,
                       segments=design.segments, combine=opts.combine, **fields)

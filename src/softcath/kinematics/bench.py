@@ -117,7 +117,7 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, big: int = 1_000_000) ->
         tipcc = constant_curvature_profile(n, l0, a, la).tip
         return float(np.linalg.norm(tip10 - tipcc)) * 1e3
 
-    la = pose.equilibria[0].muscle_length
+    la = pose.equilibria[0].muscle_length_m
     return {
         "fk_fast_us": fast_us,
         "fk_reference_us": ref_us,
@@ -132,11 +132,11 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, big: int = 1_000_000) ->
         "fk_batch_triples_per_s": triple_rate,
         "fk_batch_triples_paper_per_s": triple_paper_rate,
         "workspace_s": ws_s,
-        "workspace_pairs": int(ws.pressures.shape[0]),
+        "workspace_pairs": int(ws.pressures_pa.shape[0]),
         "fk_1e6_s": big_s,
         "fk_1e6_peak_mb": (peak - base) / 2**20,
         "fk_1e6_count": big,
         "fk_constant_curvature_tip_gap_mm": gap(la),
         "fk_constant_curvature_tip_gap_table1_mm": gap(37.4e-3),
-        "fk_table1_deflection_mm": float(pose.deflection) * 1e3,
+        "fk_table1_deflection_mm": float(pose.deflection_m) * 1e3,
     }

@@ -38,7 +38,7 @@ class TipForce:
 
 def _lateral(pose: PoseResult, direction: np.ndarray) -> float:
     """Signed lateral distance (m) of the catheter tip along ``direction`` (unit, in x-y)."""
-    return float(np.asarray(pose.catheter_tip)[:2] @ direction)
+    return float(np.asarray(pose.catheter_tip_m)[:2] @ direction)
 
 
 def blocked_tip_force(design: EndEffectorDesign, pressures_pa, *,
@@ -62,7 +62,7 @@ def blocked_tip_force(design: EndEffectorDesign, pressures_pa, *,
                          elements=elements)
 
     free = solve(np.zeros(3))
-    xy = np.asarray(free.catheter_tip)[:2]
+    xy = np.asarray(free.catheter_tip_m)[:2]
     dist = float(np.hypot(*xy))
     if dist < 1e-12:
         angle = design.muscle_angles[0]

@@ -71,10 +71,10 @@ DEFAULT_MAX_ITERATIONS = 60
 class EquilibriumStep:
     """One row of Table 1: load in, contraction, tip displacement, load out (SI)."""
 
-    force: float          #: axial load F on the MPAM for this step (N)
-    contraction: float    #: MPAM contraction Delta under that load (m)
-    deflection: float     #: tip displacement delta_e of the resulting pose (m)
-    force_star: float     #: F* = 3 EI delta_e / (L^2 a), the load that pose needs (N)
+    force_n: float        #: axial load F on the MPAM for this step (N)
+    contraction_m: float  #: MPAM contraction Delta under that load (m)
+    deflection_m: float   #: tip displacement delta_e of the resulting pose (m)
+    force_star_n: float   #: F* = 3 EI delta_e / (L^2 a), the load that pose needs (N)
 
 
 @dataclass(eq=False)
@@ -85,11 +85,11 @@ class MuscleEquilibrium:
     costs microseconds the real-time path cannot spare. Treat as read-only.)
     """
 
-    pressure: float                 #: Pa
-    force: float                    #: equilibrium axial load (N), the last F*
-    contraction: float              #: m, under that load
-    muscle_length: float            #: l_a used by the segment solver (m)
-    deflection: float               #: tip displacement delta_e (m)
+    pressure_pa: float              #: Pa
+    force_n: float                  #: equilibrium axial load (N), the last F*
+    contraction_m: float            #: m, under that load
+    muscle_length_m: float          #: l_a used by the segment solver (m)
+    deflection_m: float             #: tip displacement delta_e (m)
     converged: bool
     iterations: tuple[EquilibriumStep, ...] = field(default_factory=tuple)
     residual: float = math.nan      #: |F* - F| of the last step (N)
@@ -441,21 +441,21 @@ def solve_equilibrium(design: EndEffectorDesign, pressure_pa: float,
         f_prev, g_prev, force = force, g, nxt
     last = rows[-1] if rows else EquilibriumStep(0.0, math.nan, math.nan, math.nan)
     return MuscleEquilibrium(
-        pressure=pressure_pa, force=last.force_star, contraction=last.contraction,
-        muscle_length=l0 * (1.0 - last.contraction / lm), deflection=last.deflection,
+        pressure_pa=pressure_pa, force_n=last.force_star_n, contraction_m=last.contraction_m,
+        muscle_length_m=l0 * (1.0 - last.contraction_m / lm), deflection_m=last.deflection_m,
         converged=converged, iterations=tuple(rows),
-        residual=abs(last.force_star - last.force))
+        residual=abs(last.force_star_n - last.force_n))
 
 
 @dataclass(frozen=True)
 class BatchEquilibrium:
     """Equilibria of one muscle for a batch of pressures (arrays of shape ``(N,)``)."""
 
-    pressure: np.ndarray
-    force: np.ndarray
-    contraction: np.ndarray
-    muscle_length: np.ndarray
-    deflection: np.ndarray
+    pressure_pa: np.ndarray
+    force_n: np.ndarray
+    contraction_m: np.ndarray
+    muscle_length_m: np.ndarray
+    deflection_m: np.ndarray
     converged: np.ndarray
     iterations: np.ndarray
     residual: np.ndarray

@@ -47,5 +47,5 @@ class PaperModel:
 
         res = solve_pose(design, np.asarray(pressures_pa, dtype=float).reshape(-1, 3),
                          polylines=False, **self.options)
-        return (np.asarray(res.tip, dtype=float).reshape(-1, 3),
+        return (np.asarray(res.tip_m, dtype=float).reshape(-1, 3),
                 np.asarray(res.converged, bool).reshape(-1))

@@ -30,16 +30,16 @@ class PoseResult:
     which the real-time scalar path cannot spare).
     """
 
-    pressures: np.ndarray        #: (3,) Pa, order R, G, B
-    tip: np.ndarray              #: (3,) last backbone node
+    pressures_pa: np.ndarray     #: (3,) Pa, order R, G, B
+    tip_m: np.ndarray            #: (3,) m, last backbone node
     tangent: np.ndarray          #: (3,) unit direction of the last backbone segment
-    deflection: np.ndarray       #: () distance of the tip from its un-actuated position
-    backbone: np.ndarray | None  #: (n+1, 3) backbone nodes, base first (None if not kept)
-    muscles: np.ndarray | None   #: (3, n+1, 3) muscle nodes, order R, G, B
+    deflection_m: np.ndarray     #: () m, distance of the tip from its un-actuated position
+    backbone_m: np.ndarray | None  #: (n+1, 3) m, backbone nodes, base first (None if not kept)
+    muscles_m: np.ndarray | None  #: (3, n+1, 3) m, muscle nodes, order R, G, B
     converged: np.ndarray        #: () every equilibrium reached its tolerance
     bending_plane: np.ndarray    #: (2,) direction cosines (l_r, m_r) of eq. (15)
-    forces: np.ndarray           #: (3,) equilibrium axial load of each muscle alone (N)
-    contractions: np.ndarray     #: (3,) equilibrium contraction of each muscle (m)
+    forces_n: np.ndarray         #: (3,) equilibrium axial load of each muscle alone (N)
+    contractions_m: np.ndarray   #: (3,) equilibrium contraction of each muscle (m)
     method: str = "fast"
     segments: int = 15
     #: per-muscle :class:`~softcath.kinematics.equilibrium.MuscleEquilibrium`
@@ -49,7 +49,7 @@ class PoseResult:
     combine: str = DEFAULT_COMBINE
     #: () N, force of the equivalent actuator ``|sum F_k u_k|`` (eq. (14) divided by
     #: ``a``); the muscle's own force for one muscle, 0 with none
-    equivalent_force: np.ndarray | None = None
+    equivalent_force_n: np.ndarray | None = None
     #: () the equivalent force exceeds what eq. (10)'s geometry can balance (the
     #: cantilever relation has no solution): the pose is the most bent one on the
     #: monotone branch and ``converged`` is False. Only ``combine="moment"``.
@@ -57,28 +57,28 @@ class PoseResult:
     #: the backbone model that made the pose (:data:`softcath.kinematics.MODELS`)
     model: str = "paper"
     #: (3,) m, length of each muscle's fibre along the posed geometry (None: from
-    #: the polylines, :meth:`fibre_length`)
-    fibre_lengths: np.ndarray | None = None
+    #: the polylines, :meth:`fibre_length_m`)
+    fibre_lengths_m: np.ndarray | None = None
     #: (3,) m, length the MPAM law gives each muscle at its force and pressure
-    #: (None: ``l_m - contraction``, :meth:`mpam_length`)
-    mpam_lengths: np.ndarray | None = None
+    #: (None: ``l_m - contraction``, :meth:`mpam_length_m`)
+    mpam_lengths_m: np.ndarray | None = None
     #: () the solver's residual in its own unit (the rod: largest force/moment
     #: balance error, N); NaN where the model reports none
     residual: np.ndarray | float = float("nan")
     #: (3,) m, end of the rigid tip link (catheter tip) where the model has one
-    catheter_tip: np.ndarray | None = None
+    catheter_tip_m: np.ndarray | None = None
 
     @property
     def is_batch(self) -> bool:
-        return self.tip.ndim == 2
+        return self.tip_m.ndim == 2
 
     @property
-    def projected_tip(self) -> np.ndarray:
+    def projected_tip_m(self) -> np.ndarray:
         """The tip in the front view (x, y), the plane the inverse kinematics works in."""
-        return self.tip[..., :2]
+        return self.tip_m[..., :2]
 
     @property
-    def bending_plane_angle_to_j(self) -> np.ndarray:
+    def bending_plane_angle_to_j_rad(self) -> np.ndarray:
         """Angle between the plane of bending and the j (y) axis (rad), section 4.1.
 
         The plane contains k and ``a_r = (l_r, m_r)``; its angle with j is
@@ -89,16 +89,16 @@ class PoseResult:
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(norm > 0, np.arccos(np.clip(np.abs(mr) / norm, 0, 1)), np.nan)
 
-    def fibre_length(self) -> np.ndarray:
+    def fibre_length_m(self) -> np.ndarray:
         """(3,) or (N, 3) m: each muscle's length along the pose (polyline if not stored)."""
-        if self.fibre_lengths is not None:
-            return self.fibre_lengths
-        if self.muscles is None:
+        if self.fibre_lengths_m is not None:
+            return self.fibre_lengths_m
+        if self.muscles_m is None:
             raise ValueError("this pose keeps no muscle polylines (polylines/muscles=False)")
-        return np.linalg.norm(np.diff(self.muscles, axis=-2), axis=-1).sum(axis=-1)
+        return np.linalg.norm(np.diff(self.muscles_m, axis=-2), axis=-1).sum(axis=-1)
 
-    def mpam_length(self, muscle_length: float) -> np.ndarray:
+    def mpam_length_m(self, muscle_length_m: float) -> np.ndarray:
         """(3,) or (N, 3) m: the MPAM law's length of each muscle, ``l_m - contraction``."""
-        if self.mpam_lengths is not None:
-            return self.mpam_lengths
-        return muscle_length - np.asarray(self.contractions)
+        if self.mpam_lengths_m is not None:
+            return self.mpam_lengths_m
+        return muscle_length_m - np.asarray(self.contractions_m)

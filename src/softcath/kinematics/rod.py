@@ -502,14 +502,14 @@ def _result(design, p, backbone, muscles, tangent, catheter, tau, lengths, conve
     mpam = lengths * design.muscle.length / design.backbone_length
     dirs = _offsets(design)[:, :2] / design.muscle_offset
     return PoseResult(
-        pressures=p, tip=tip, tangent=tangent,
-        deflection=np.linalg.norm(tip - top, axis=-1), backbone=backbone, muscles=muscles,
+        pressures_pa=p, tip_m=tip, tangent=tangent,
+        deflection_m=np.linalg.norm(tip - top, axis=-1), backbone_m=backbone, muscles_m=muscles,
         converged=np.asarray(converged), bending_plane=resultant_direction(design, tau),
-        forces=tau, contractions=design.muscle.length - mpam, method=method,
-        segments=segments, combine="rod", equivalent_force=np.linalg.norm(tau @ dirs, axis=-1),
+        forces_n=tau, contractions_m=design.muscle.length - mpam, method=method,
+        segments=segments, combine="rod", equivalent_force_n=np.linalg.norm(tau @ dirs, axis=-1),
         at_limit=np.zeros(np.shape(converged), dtype=bool), model="rod",
-        fibre_lengths=lengths, mpam_lengths=mpam, residual=np.asarray(residual),
-        catheter_tip=catheter)
+        fibre_lengths_m=lengths, mpam_lengths_m=mpam, residual=np.asarray(residual),
+        catheter_tip_m=catheter)
 
 
 def _stack(rows: list[PoseResult], p: np.ndarray) -> PoseResult:
@@ -518,13 +518,14 @@ def _stack(rows: list[PoseResult], p: np.ndarray) -> PoseResult:
 
     first = rows[0]
     return PoseResult(
-        pressures=p, tip=st("tip"), tangent=st("tangent"), deflection=st("deflection"),
-        backbone=st("backbone"), muscles=st("muscles"), converged=st("converged"),
-        bending_plane=st("bending_plane"), forces=st("forces"), contractions=st("contractions"),
+        pressures_pa=p, tip_m=st("tip_m"), tangent=st("tangent"), deflection_m=st("deflection_m"),
+        backbone_m=st("backbone_m"), muscles_m=st("muscles_m"), converged=st("converged"),
+        bending_plane=st("bending_plane"), forces_n=st("forces_n"),
+        contractions_m=st("contractions_m"),
         method=first.method, segments=first.segments, combine=first.combine,
-        equivalent_force=st("equivalent_force"), at_limit=st("at_limit"), model="rod",
-        fibre_lengths=st("fibre_lengths"), mpam_lengths=st("mpam_lengths"),
-        residual=st("residual"), catheter_tip=st("catheter_tip"))
+        equivalent_force_n=st("equivalent_force_n"), at_limit=st("at_limit"), model="rod",
+        fibre_lengths_m=st("fibre_lengths_m"), mpam_lengths_m=st("mpam_lengths_m"),
+        residual=st("residual"), catheter_tip_m=st("catheter_tip_m"))
 
 
 def uniform_result(design: EndEffectorDesign, state: RodState, nodes: int | None = None,
@@ -537,8 +538,8 @@ def uniform_result(design: EndEffectorDesign, state: RodState, nodes: int | None
     if single:
         res = _row(res, 0)
     if not polylines:
-        res.backbone = None
-        res.muscles = None
+        res.backbone_m = None
+        res.muscles_m = None
     return res
 
 

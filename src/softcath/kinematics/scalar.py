@@ -43,13 +43,13 @@ def stack_scalars(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings,
         return np.array([np.asarray(getattr(r, name), dtype=dtype) for r in rows])
 
     return PoseResult(
-        pressures=p, tip=stack("tip"), tangent=stack("tangent"),
-        deflection=stack("deflection"), backbone=stack("backbone") if polylines else None,
-        muscles=stack("muscles") if polylines and muscles else None,
+        pressures_pa=p, tip_m=stack("tip_m"), tangent=stack("tangent"),
+        deflection_m=stack("deflection_m"), backbone_m=stack("backbone_m") if polylines else None,
+        muscles_m=stack("muscles_m") if polylines and muscles else None,
         converged=stack("converged", bool), bending_plane=stack("bending_plane"),
-        forces=stack("forces"), contractions=stack("contractions"), method=opts.method,
+        forces_n=stack("forces_n"), contractions_m=stack("contractions_m"), method=opts.method,
         segments=design.segments, combine=opts.combine,
-        equivalent_force=stack("equivalent_force"), at_limit=stack("at_limit", bool))
+        equivalent_force_n=stack("equivalent_force_n"), at_limit=stack("at_limit", bool))
 
 
 def solve_scalar(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings) -> PoseResult:
@@ -68,9 +68,9 @@ def solve_scalar(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings) 
                                      max_iterations=opts.max_iterations,
                                      accelerate=opts.accelerate, table=table)
             equilibria[k] = e
-            forces_l[k] = e.force
-            contr_l[k] = e.contraction
-            u_l[k] = e.muscle_length / l0
+            forces_l[k] = e.force_n
+            contr_l[k] = e.contraction_m
+            u_l[k] = e.muscle_length_m / l0
             conv = conv and e.converged
     forces, contr, u = np.array(forces_l), np.array(contr_l), np.array(u_l)
     active = [k for k in range(3) if forces_l[k] > 0]
@@ -91,12 +91,12 @@ def solve_scalar(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings) 
         tn = math.hypot(tr, tz)
         cx, sy = emb[0, 0], emb[0, 1]
         return PoseResult(
-            pressures=p, tip=back[-1],
+            pressures_pa=p, tip_m=back[-1],
             tangent=np.array([tr * cx / tn, tr * sy / tn, tz / tn]),
-            deflection=np.float64(math.hypot(r1, z1 - l0)), backbone=back, muscles=musc,
-            converged=np.bool_(conv), bending_plane=plane, forces=forces, contractions=contr,
+            deflection_m=np.float64(math.hypot(r1, z1 - l0)), backbone_m=back, muscles_m=musc,
+            converged=np.bool_(conv), bending_plane=plane, forces_n=forces, contractions_m=contr,
             method=method, segments=n, equilibria=tuple(equilibria), combine=combine,
-            equivalent_force=np.float64(forces_l[k]), at_limit=np.bool_(False))
+            equivalent_force_n=np.float64(forces_l[k]), at_limit=np.bool_(False))
     if len(active) >= 2 and combine == "moment":
         # The equivalent actuator needs no per-muscle profile: one inversion, one profile.
         ang = design.muscle_angles
@@ -149,8 +149,8 @@ def solve_scalar(design: EndEffectorDesign, p: np.ndarray, opts: PaperSettings) 
     tan = tan / math.sqrt(float(tan @ tan))
     dz = tip - np.array([0.0, 0.0, l0])
     return PoseResult(
-        pressures=p, tip=tip, tangent=tan, deflection=np.float64(math.sqrt(float(dz @ dz))),
-        backbone=back, muscles=musc, converged=np.bool_(conv),
-        bending_plane=np.asarray(plane, dtype=float), forces=forces, contractions=contr,
+        pressures_pa=p, tip_m=tip, tangent=tan, deflection_m=np.float64(math.sqrt(float(dz @ dz))),
+        backbone_m=back, muscles_m=musc, converged=np.bool_(conv),
+        bending_plane=np.asarray(plane, dtype=float), forces_n=forces, contractions_m=contr,
         method=method, segments=n, equilibria=tuple(equilibria), combine=combine,
-        equivalent_force=np.float64(feq), at_limit=np.bool_(at_limit))
+        equivalent_force_n=np.float64(feq), at_limit=np.bool_(at_limit))

@@ -36,13 +36,13 @@ class SingleMuscleCurve:
     """One muscle alone over a range of pressures (arrays of shape ``(N,)`` unless said)."""
 
     muscle_index: int
-    pressures: np.ndarray        #: Pa
-    tip: np.ndarray              #: (N, 3) m
-    projected_tip: np.ndarray    #: (N, 2) m, front view (x, y)
-    deflection: np.ndarray       #: m, distance of the tip from its un-actuated position
-    radial: np.ndarray           #: m, distance of the tip from the axis (|projected_tip|)
-    force: np.ndarray            #: N, equilibrium axial load
-    contraction: np.ndarray      #: m, equilibrium contraction
+    pressures_pa: np.ndarray     #: Pa
+    tip_m: np.ndarray            #: (N, 3) m
+    projected_tip_m: np.ndarray  #: (N, 2) m, front view (x, y)
+    deflection_m: np.ndarray     #: m, distance of the tip from its un-actuated position
+    radial_m: np.ndarray         #: m, distance of the tip from the axis (|projected_tip_m|)
+    force_n: np.ndarray          #: N, equilibrium axial load
+    contraction_m: np.ndarray    #: m, equilibrium contraction
     converged: np.ndarray
 
 
@@ -50,26 +50,26 @@ class SingleMuscleCurve:
 class WorkspaceResult:
     """The sampled workspace and the hexagon of Fig. 21 (m, rad)."""
 
-    A: np.ndarray                #: (3,) projected deflection of R, G, B alone at p_max
-    directions: np.ndarray       #: (3,) direction e_1..e_3 of that deflection, from +x
-    hexagon: np.ndarray          #: (6, 2) vertices, counter-clockwise from A_R e_R
-    max_deflection: float        #: largest distance of the tip from its un-actuated position
-    max_radial: float            #: largest distance of the tip from the axis
-    pair_corners: np.ndarray     #: (3, 2) modelled tip of pairs (R,G), (G,B), (B,R) at p_max
-    pressures: np.ndarray        #: (M, 3) the sampled pressure triples (Pa)
-    tips: np.ndarray             #: (M, 3) the tip surface
-    deflection: np.ndarray       #: (M,)
+    A_m: np.ndarray              #: (3,) m, projected deflection of R, G, B alone at p_max
+    directions_rad: np.ndarray   #: (3,) rad, direction e_1..e_3 of that deflection, from +x
+    hexagon_m: np.ndarray        #: (6, 2) m, vertices, counter-clockwise from A_R e_R
+    max_deflection_m: float      #: m, largest distance of the tip from its un-actuated position
+    max_radial_m: float          #: m, largest distance of the tip from the axis
+    pair_corners_m: np.ndarray   #: (3, 2) m, modelled tip of pairs (R,G), (G,B), (B,R) at p_max
+    pressures_pa: np.ndarray     #: (M, 3) the sampled pressure triples (Pa)
+    tips_m: np.ndarray           #: (M, 3) m, the tip surface
+    deflection_m: np.ndarray     #: (M,) m
     converged: bool
-    curve_pressures: np.ndarray  #: (K,) grid of the single-muscle curves (Fig. 20)
-    curve_deflection: np.ndarray  #: (K,) deflection of one muscle alone (all share it)
+    curve_pressures_pa: np.ndarray  #: (K,) Pa, grid of the single-muscle curves (Fig. 20)
+    curve_deflection_m: np.ndarray  #: (K,) m, deflection of one muscle alone (all share it)
     combine: str = ps.DEFAULT_COMBINE  #: how the pairs were combined (solve_pose's combine)
     #: pairs whose equivalent force eq. (10)'s geometry cannot balance (then not converged)
     at_limit: int = 0
 
     @property
-    def projected(self) -> np.ndarray:
-        """The tip surface seen from the front, (M, 2)."""
-        return self.tips[:, :2]
+    def projected_m(self) -> np.ndarray:
+        """The tip surface seen from the front, (M, 2) m."""
+        return self.tips_m[:, :2]
 
 
 def _grid_equilibria(design, pressures, method, contraction):
@@ -98,9 +98,10 @@ def single_muscle_curve(design: EndEffectorDesign, muscle_index: int, pressures_
     if contraction is None:
         contraction = eq.default_contraction(design, method)
     res = ps.solve_pose(design, triple, method, contraction=contraction, polylines=False)
-    return SingleMuscleCurve(muscle_index, p, res.tip, res.tip[:, :2], res.deflection,
-                             np.hypot(res.tip[:, 0], res.tip[:, 1]), res.forces[:, muscle_index],
-                             res.contractions[:, muscle_index], res.converged)
+    return SingleMuscleCurve(muscle_index, p, res.tip_m, res.tip_m[:, :2], res.deflection_m,
+                             np.hypot(res.tip_m[:, 0], res.tip_m[:, 1]),
+                             res.forces_n[:, muscle_index], res.contractions_m[:, muscle_index],
+                             res.converged)
 
 
 #: Most pressures per axis :func:`workspace` samples (3 x 400^2 = 480,000 poses; the
@@ -170,12 +171,12 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
     A = np.full(3, abs(r_max))
     directions = np.arctan2(np.sign(r_max) * dirs[:, 1], np.sign(r_max) * dirs[:, 0])
     return WorkspaceResult(
-        A=A, directions=directions, hexagon=hexagon_vertices(A, directions),
-        max_deflection=float(defl.max()), max_radial=float(np.hypot(tips[:, 0],
+        A_m=A, directions_rad=directions, hexagon_m=hexagon_vertices(A, directions),
+        max_deflection_m=float(defl.max()), max_radial_m=float(np.hypot(tips[:, 0],
                                                                     tips[:, 1]).max()),
-        pair_corners=np.array(corners), pressures=pressures, tips=tips, deflection=defl,
-        converged=bool(np.all(conv)) and limited == 0, curve_pressures=grid,
-        curve_deflection=np.hypot(b2[:, -1, 0], b2[:, -1, 1] - design.backbone_length),
+        pair_corners_m=np.array(corners), pressures_pa=pressures, tips_m=tips, deflection_m=defl,
+        converged=bool(np.all(conv)) and limited == 0, curve_pressures_pa=grid,
+        curve_deflection_m=np.hypot(b2[:, -1, 0], b2[:, -1, 1] - design.backbone_length),
         combine=combine, at_limit=limited)
 
 
@@ -225,10 +226,10 @@ def model_workspace(design: EndEffectorDesign, model, *, samples: int = 58,
     top = np.array([0.0, 0.0, design.backbone_length])
     defl = np.linalg.norm(tips - top, axis=-1)
     return WorkspaceResult(
-        A=A, directions=directions, hexagon=hexagon_vertices(A, directions),
-        max_deflection=float(defl.max()),
-        max_radial=float(np.hypot(tips[:, 0], tips[:, 1]).max()),
-        pair_corners=corners[:, :2], pressures=pressures, tips=tips, deflection=defl,
-        converged=bool(np.all(conv) and np.all(extra_conv)), curve_pressures=grid,
-        curve_deflection=np.linalg.norm(curve - top, axis=-1), combine=model.name,
+        A_m=A, directions_rad=directions, hexagon_m=hexagon_vertices(A, directions),
+        max_deflection_m=float(defl.max()),
+        max_radial_m=float(np.hypot(tips[:, 0], tips[:, 1]).max()),
+        pair_corners_m=corners[:, :2], pressures_pa=pressures, tips_m=tips, deflection_m=defl,
+        converged=bool(np.all(conv) and np.all(extra_conv)), curve_pressures_pa=grid,
+        curve_deflection_m=np.linalg.norm(curve - top, axis=-1), combine=model.name,
         at_limit=0)

@@ -41,20 +41,20 @@ PHASES = ("elongation", "contraction")
 class MuscleState:
     """The detailed solution of one model at one or many (pressure, load) points.
 
-    Arrays broadcast against each other (the shape of ``pressure`` and
-    ``force`` broadcast together); scalars come back as 0-d arrays.
+    Arrays broadcast against each other (the shape of ``pressure_pa`` and
+    ``force_n`` broadcast together); scalars come back as 0-d arrays.
 
     Attributes:
         model: name of the model that produced the state.
-        pressure: gauge pressure P_i inside the muscle (Pa).
-        force: axial tensile load F on the muscle (N).
-        contraction: l_0 - l, positive when the muscle shortens (m).
-        length: final length l of the muscle (m).
-        braid_angle: braid angle theta after deformation, from the axis (rad).
+        pressure_pa: gauge pressure P_i inside the muscle (Pa).
+        force_n: axial tensile load F on the muscle (N).
+        contraction_m: l_0 - l, positive when the muscle shortens (m).
+        length_m: final length l of the muscle (m).
+        braid_angle_rad: braid angle theta after deformation, from the axis (rad).
         phase: ``"elongation"`` below the critical pressure, ``"contraction"`` above.
-        critical_pressure: pressure below which the muscle lengthens under this
+        critical_pressure_pa: pressure below which the muscle lengthens under this
             load (Pa); for the improved model the contact pressure of eq. (3)-(4).
-        contact_pressure: pressure between tube and braid, ``P_o`` of eq. (2)
+        contact_pressure_pa: pressure between tube and braid, ``P_o`` of eq. (2)
             (Pa); zero before contact, NaN for models without a tube.
         converged: every point reached the solver tolerance.
         iterations: largest number of solver iterations over the points.
@@ -63,14 +63,14 @@ class MuscleState:
     """
 
     model: str
-    pressure: np.ndarray
-    force: np.ndarray
-    contraction: np.ndarray
-    length: np.ndarray
-    braid_angle: np.ndarray
+    pressure_pa: np.ndarray
+    force_n: np.ndarray
+    contraction_m: np.ndarray
+    length_m: np.ndarray
+    braid_angle_rad: np.ndarray
     phase: np.ndarray
-    critical_pressure: np.ndarray
-    contact_pressure: np.ndarray
+    critical_pressure_pa: np.ndarray
+    contact_pressure_pa: np.ndarray
     converged: bool
     iterations: int
     residual: float
@@ -279,19 +279,19 @@ class StiffnessCurve:
 
     Attributes:
         model: the model's name.
-        pressure: the pressure (Pa).
-        force: the loads (N), from 0.
-        displacement: extension from the free contracted length, c(P, 0) - c(P, F) (m).
-        tangent: dF/dx at zero load (N/m).
-        secant: force / displacement at the largest load (N/m).
+        pressure_pa: the pressure (Pa).
+        force_n: the loads (N), from 0.
+        displacement_m: extension from the free contracted length, c(P, 0) - c(P, F) (m).
+        tangent_n_per_m: dF/dx at zero load (N/m).
+        secant_n_per_m: force / displacement at the largest load (N/m).
     """
 
     model: str
-    pressure: float
-    force: np.ndarray
-    displacement: np.ndarray
-    tangent: float
-    secant: float
+    pressure_pa: float
+    force_n: np.ndarray
+    displacement_m: np.ndarray
+    tangent_n_per_m: float
+    secant_n_per_m: float
 
 
 def stiffness_curve(model: MuscleModel, muscle: MuscleGeometry, pressure_pa: float,
@@ -307,5 +307,5 @@ def stiffness_curve(model: MuscleModel, muscle: MuscleGeometry, pressure_pa: flo
     dx = float(c_small[0] - c_small[1])
     tangent = df / dx if dx > 0 else math.inf
     secant = fmax / float(disp[-1]) if disp[-1] > 0 else math.inf
-    return StiffnessCurve(model=model.name, pressure=p, force=force, displacement=disp,
-                          tangent=tangent, secant=secant)
+    return StiffnessCurve(model=model.name, pressure_pa=p, force_n=force, displacement_m=disp,
+                          tangent_n_per_m=tangent, secant_n_per_m=secant)

@@ -322,10 +322,10 @@ class BraidEnergyModel(BaseMuscleModel):
         # the tube touches the braid (eq. (3)-(4) and (5)-(7)).
         phase = np.where(contact.reshape(shape), "contraction", "elongation")
         return MuscleState(
-            model=self.name, pressure=p, force=f, contraction=(g.la0 - la).reshape(shape),
-            length=(la + 2.0 * g.phi).reshape(shape),
-            braid_angle=np.arcsin(sin_th).reshape(shape), phase=phase,
-            critical_pressure=crit, contact_pressure=contact_p.reshape(shape),
+            model=self.name, pressure_pa=p, force_n=f, contraction_m=(g.la0 - la).reshape(shape),
+            length_m=(la + 2.0 * g.phi).reshape(shape),
+            braid_angle_rad=np.arcsin(sin_th).reshape(shape), phase=phase,
+            critical_pressure_pa=crit, contact_pressure_pa=contact_p.reshape(shape),
             converged=bool(np.all(res.converged)), iterations=res.iterations,
             residual=float(np.max(np.abs(res.fx))),
         )

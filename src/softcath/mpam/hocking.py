@@ -181,10 +181,10 @@ class HockingModel(BaseMuscleModel):
         la = res.x.reshape(shape)
         pc = self.critical_pressure(muscle, f)
         return MuscleState(
-            model=self.name, pressure=p, force=f, contraction=g.la0 - la,
-            length=la + 2.0 * g.phi, braid_angle=np.arccos(np.clip(la / g.b, -1.0, 1.0)),
-            phase=phase_labels(p, pc), critical_pressure=pc,
-            contact_pressure=np.full(shape, np.nan), converged=bool(np.all(res.converged)),
+            model=self.name, pressure_pa=p, force_n=f, contraction_m=g.la0 - la,
+            length_m=la + 2.0 * g.phi, braid_angle_rad=np.arccos(np.clip(la / g.b, -1.0, 1.0)),
+            phase=phase_labels(p, pc), critical_pressure_pa=pc,
+            contact_pressure_pa=np.full(shape, np.nan), converged=bool(np.all(res.converged)),
             iterations=res.iterations, residual=float(np.max(np.abs(res.fx))),
         )
 

@@ -100,10 +100,10 @@ class IdealModel(BaseMuscleModel):
         length = ideal_length(b, k, l0, p, f)
         pc = f / blocked_force_per_pa(muscle)
         return MuscleState(
-            model=self.name, pressure=p, force=f, contraction=l0 - length, length=length,
-            braid_angle=np.arccos(np.clip(length / b, -1.0, 1.0)),
-            phase=phase_labels(p, pc), critical_pressure=pc,
-            contact_pressure=np.full(p.shape, np.nan), converged=True, iterations=0,
+            model=self.name, pressure_pa=p, force_n=f, contraction_m=l0 - length, length_m=length,
+            braid_angle_rad=np.arccos(np.clip(length / b, -1.0, 1.0)),
+            phase=phase_labels(p, pc), critical_pressure_pa=pc,
+            contact_pressure_pa=np.full(p.shape, np.nan), converged=True, iterations=0,
             residual=0.0,
         )
 

@@ -96,10 +96,10 @@ class TonduModel(BaseMuscleModel):
         pc = f / (area * (a - b))
         cos_th = np.clip((1.0 - k * eps) * math.cos(muscle.braid_angle), -1.0, 1.0)
         return MuscleState(
-            model=self.name, pressure=p, force=f, contraction=muscle.length * eps,
-            length=muscle.length * (1.0 - eps), braid_angle=np.arccos(cos_th),
-            phase=phase_labels(p, pc), critical_pressure=pc,
-            contact_pressure=np.full(p.shape, np.nan), converged=True, iterations=0,
+            model=self.name, pressure_pa=p, force_n=f, contraction_m=muscle.length * eps,
+            length_m=muscle.length * (1.0 - eps), braid_angle_rad=np.arccos(cos_th),
+            phase=phase_labels(p, pc), critical_pressure_pa=pc,
+            contact_pressure_pa=np.full(p.shape, np.nan), converged=True, iterations=0,
             residual=0.0,
         )
 

@@ -225,8 +225,8 @@ def _mpam_section(design, model_name, st: Settings, out: Path) -> Section:
             sc = stiffness_curve(get_model(name), m45, p8)
         except InputError:
             continue
-        curves8[name] = sc.displacement / MM
-        force = sc.force
+        curves8[name] = sc.displacement_m / MM
+        force = sc.force_n
         if name == model_name:
             stiff_model = sc
     if force is not None:
@@ -234,7 +234,7 @@ def _mpam_section(design, model_name, st: Settings, out: Path) -> Section:
         figures.append((out / "fig08_stiffness.png",
                         "Fig. 8: axial force against displacement at 758 kPa, 45 mm"))
     if stiff_model is not None:
-        k = stiff_model.tangent * MM
+        k = stiff_model.tangent_n_per_m * MM
         comps.append(_cmp("mpam.stiffness_model", k))
         comps.append(_cmp("mpam.stiffness_measured", k))
     return Section("mpam", "MPAM statics (section 3, Fig. 6-8)",
@@ -252,13 +252,13 @@ def _table1_section(design, contraction, out: Path) -> Section:
         if i >= len(rows):
             break
         r = rows[i]
-        comps.append(_cmp(f"table1.{key}.force", r.force))
-        comps.append(_cmp(f"table1.{key}.contraction", r.contraction / MM))
-        comps.append(_cmp(f"table1.{key}.deflection", r.deflection / MM))
-        comps.append(_cmp(f"table1.{key}.force_star", r.force_star))
-    comps.append(_cmp("table1.final.force", e.force))
-    comps.append(_cmp("table1.final.contraction", e.contraction / MM))
-    comps.append(_cmp("table1.final.deflection", e.deflection / MM))
+        comps.append(_cmp(f"table1.{key}.force", r.force_n))
+        comps.append(_cmp(f"table1.{key}.contraction", r.contraction_m / MM))
+        comps.append(_cmp(f"table1.{key}.deflection", r.deflection_m / MM))
+        comps.append(_cmp(f"table1.{key}.force_star", r.force_star_n))
+    comps.append(_cmp("table1.final.force", e.force_n))
+    comps.append(_cmp("table1.final.contraction", e.contraction_m / MM))
+    comps.append(_cmp("table1.final.deflection", e.deflection_m / MM))
     comps.append(_extra("table1.iterations", "steps to converge (|F* - F| below the 1e-6 mm "
                         "tolerance in deflection)", "", len(rows),
                         "the paper lists three rows"))
@@ -267,8 +267,8 @@ def _table1_section(design, contraction, out: Path) -> Section:
         prof = planar_profile(n, l0, a, condition(la) * MM)
         tip = prof.tip
         comps.append(_cmp(key, math.hypot(float(tip[0]), float(tip[1]) - l0) / MM))
-    table_rows = tuple((k + 1, f"{r.force:.3f}", f"{r.contraction / MM:.3f}",
-                        f"{r.deflection / MM:.3f}", f"{r.force_star:.3f}")
+    table_rows = tuple((k + 1, f"{r.force_n:.3f}", f"{r.contraction_m / MM:.3f}",
+                        f"{r.deflection_m / MM:.3f}", f"{r.force_star_n:.3f}")
                        for k, r in enumerate(rows))
     fig = out / "table1_iteration.png"
     _plot_table1(rows, fig)
@@ -287,8 +287,8 @@ def _plot_table1(rows, path: Path) -> None:
 
     k = np.arange(1, len(rows) + 1)
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
-    ax.plot(k, [r.deflection / MM for r in rows], "k.-", label="softcath tip deflection")
-    ax.plot(k, [r.contraction / MM for r in rows], "b.-", label="softcath contraction")
+    ax.plot(k, [r.deflection_m / MM for r in rows], "k.-", label="softcath tip deflection")
+    ax.plot(k, [r.contraction_m / MM for r in rows], "b.-", label="softcath contraction")
     paper_d = [PAPER["table1.1.deflection"].value, PAPER["table1.2.deflection"].value,
                PAPER["table1.final.deflection"].value]
     paper_c = [PAPER["table1.1.contraction"].value, PAPER["table1.2.contraction"].value,
@@ -299,8 +299,8 @@ def _plot_table1(rows, path: Path) -> None:
     ax.set_ylabel("mm")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    bx.plot(k, [r.force for r in rows], "k.-", label="load F")
-    bx.plot(k, [r.force_star for r in rows], "r.-", label="F* the pose needs")
+    bx.plot(k, [r.force_n for r in rows], "k.-", label="load F")
+    bx.plot(k, [r.force_star_n for r in rows], "r.-", label="F* the pose needs")
     bx.plot([1, 2, 3], [PAPER["table1.1.force"].value, PAPER["table1.2.force"].value,
                         PAPER["table1.final.force"].value], "ks", mfc="none", label="paper F")
     bx.plot([1, 2, 3], [PAPER["table1.1.force_star"].value, PAPER["table1.2.force_star"].value,
@@ -336,36 +336,36 @@ def _poses_section(design, contraction, out: Path) -> Section:
         plot_pose(design, pose, path, *stated.get(key, (None, "")))
         figures.append((path, caption + ("" if key in stated else
                                          "; the paper states no tip deflection for it")))
-        tip = pose.tip / MM
-        ang = float(pose.bending_plane_angle_to_j)
+        tip = pose.tip_m / MM
+        ang = float(pose.bending_plane_angle_to_j_rad)
         rows.append((caption.split(":")[0], " ".join(f"{v:.0f}" for v in np.asarray(pr) / KPA),
-                     " ".join(f"{v:.2f}" for v in tip), f"{float(pose.deflection) / MM:.2f}",
+                     " ".join(f"{v:.2f}" for v in tip), f"{float(pose.deflection_m) / MM:.2f}",
                      f"{math.hypot(tip[0], tip[1]):.2f}",
                      "-" if math.isnan(ang) else f"{math.degrees(ang):.2f}",
                      "yes" if bool(pose.converged) else "NO"))
     comps.append(_extra("fig15.deflection", "Fig. 15: tip deflection, R at 689.4 kPa", "mm",
-                        float(poses["fig15"].deflection) / MM,
+                        float(poses["fig15"].deflection_m) / MM,
                         "paper: Table 1's 20.4 mm (compared in Table 1)"))
     comps.append(_extra("fig16.deflection", "Fig. 16: tip deflection, G at 551.6 kPa", "mm",
-                        float(poses["fig16"].deflection) / MM))
+                        float(poses["fig16"].deflection_m) / MM))
     comps.append(_extra("fig17.deflection", "Fig. 17: tip deflection, R and G at 689.4 kPa",
-                        "mm", float(poses["fig17"].deflection) / MM,
+                        "mm", float(poses["fig17"].deflection_m) / MM,
                         "resultant-moment combination (the default, inextensible backbone)"))
     f17_paper = solve_pose(design, list(cases[2][2]), contraction=contraction, combine="paper")
     comps.append(_extra("fig17.deflection_paper", "Fig. 17: tip deflection, R and G at "
                         "689.4 kPa, the paper's steps 1-7", "mm",
-                        float(f17_paper.deflection) / MM,
+                        float(f17_paper.deflection_m) / MM,
                         "section 4's construction; its backbone is "
                         f"{_backbone_mm(f17_paper):.2f} mm long, not 45 mm "
                         "(docs/kinematics.md section 3)"))
     f18 = poses["fig18"]
-    comps.append(_cmp("fig18.force_g", float(f18.forces[1])))
-    comps.append(_cmp("fig18.force_r", float(f18.forces[0])))
+    comps.append(_cmp("fig18.force_g", float(f18.forces_n[1])))
+    comps.append(_cmp("fig18.force_r", float(f18.forces_n[0])))
     single = solve_pose(design, [p18, 0.0, 0.0], contraction=contraction)
-    comps.append(_cmp("fig18.deflection_r", float(single.deflection) / MM))
+    comps.append(_cmp("fig18.deflection_r", float(single.deflection_m) / MM))
     comps.append(_cmp("fig18.l_r", float(f18.bending_plane[0])))
     comps.append(_cmp("fig18.m_r", float(f18.bending_plane[1])))
-    comps.append(_cmp("fig18.angle", math.degrees(float(f18.bending_plane_angle_to_j))))
+    comps.append(_cmp("fig18.angle", math.degrees(float(f18.bending_plane_angle_to_j_rad))))
     return Section("poses", "Poses (section 4.1, Fig. 15-18)",
                    "The paper's four measured cases, computed. The paper's comparison with the "
                    "measured poses (about 1 mm at the tip) needs the device; eq. (15)'s "
@@ -392,28 +392,28 @@ def _workspace_section(design, model_name, contraction, st: Settings, out: Path)
     _plot_fig20(curve, fig20)
     fig21 = out / "fig20_21_workspace.png"
     plot_workspace(design, ws, fig21)
-    base_dist = float(np.max(np.linalg.norm(ws.tips, axis=1))) / MM
+    base_dist = float(np.max(np.linalg.norm(ws.tips_m, axis=1))) / MM
     ws_paper = workspace(design, samples=st.workspace_samples, contraction=contraction,
                          combine="paper")
     comps = [
-        _cmp("ws.max_radial", float(curve.radial[-1]) / MM),
+        _cmp("ws.max_radial", float(curve.radial_m[-1]) / MM),
         _extra("ws.max_deflection", "largest tip displacement from the un-actuated tip "
-               "(pairs of muscles)", "mm", ws.max_deflection / MM),
+               "(pairs of muscles)", "mm", ws.max_deflection_m / MM),
         _cmp("ws.hemisphere", base_dist,
              note="softcath: largest distance of the modelled tip from the base; the "
                   "backbone's length by construction with the default resultant-moment "
                   "combination (the paper's steps 1-7 reach "
-                  f"{np.max(np.linalg.norm(ws_paper.tips, axis=1)) / MM:.1f} mm, a "
+                  f"{np.max(np.linalg.norm(ws_paper.tips_m, axis=1)) / MM:.1f} mm, a "
                   "stretched backbone)"),
         _extra("ws.hexagon_radius", "farthest hexagon vertex max{A_i, |A_i e_i + A_j e_j|} "
-               "(section 5.2)", "mm", float(np.max(np.linalg.norm(ws.hexagon, axis=1))) / MM),
+               "(section 5.2)", "mm", float(np.max(np.linalg.norm(ws.hexagon_m, axis=1))) / MM),
         _extra("ws.pair_corner", "modelled tip of a pair at 827 kPa, from the axis", "mm",
-               float(np.max(np.linalg.norm(ws.pair_corners, axis=1))) / MM,
+               float(np.max(np.linalg.norm(ws.pair_corners_m, axis=1))) / MM,
                "resultant-moment combination; the hexagon's corners and the paper's "
                "steps 1-7: docs/kinematics.md section 4"),
         _extra("ws.pair_corner_paper", "modelled tip of a pair at 827 kPa, from the axis, the "
                "paper's steps 1-7", "mm",
-               float(np.max(np.linalg.norm(ws_paper.pair_corners, axis=1))) / MM),
+               float(np.max(np.linalg.norm(ws_paper.pair_corners_m, axis=1))) / MM),
     ]
     fig = evaluate_design(design, np.array([0.0, pmax]), model_name)
     comps.append(_cmp("ws.tip_force", fig["tip_force_n"]))
@@ -427,15 +427,15 @@ def _workspace_section(design, model_name, contraction, st: Settings, out: Path)
 
 def _backbone_mm(pose) -> float:
     """Length of a pose's backbone polyline (mm): 45 mm unless the construction stretches it."""
-    return float(np.sum(np.linalg.norm(np.diff(pose.backbone, axis=0), axis=1))) / MM
+    return float(np.sum(np.linalg.norm(np.diff(pose.backbone_m, axis=0), axis=1))) / MM
 
 
 def _plot_fig20(curve, path: Path) -> None:
     plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
-    ax.plot(curve.pressures / KPA, curve.radial / MM, "k.-", label="softcath, from the axis")
-    ax.plot(curve.pressures / KPA, curve.deflection / MM, "b.-", lw=0.8,
+    ax.plot(curve.pressures_pa / KPA, curve.radial_m / MM, "k.-", label="softcath, from the axis")
+    ax.plot(curve.pressures_pa / KPA, curve.deflection_m / MM, "b.-", lw=0.8,
             label="softcath, from the un-actuated tip")
     ref = PAPER["ws.max_radial"]
     ax.plot([condition("p_max")], [ref.value], "rs", label=f"paper: about {ref.value:g} mm "
@@ -465,7 +465,7 @@ class _ModelForward:
 
         p = np.asarray(pressures_pa, dtype=float).reshape(-1, 3)
         res = solve_pose(self.design, p, contraction=self._contraction, polylines=False)
-        return np.asarray(res.tip).reshape(-1, 3), np.asarray(res.converged, bool).reshape(-1)
+        return np.asarray(res.tip_m).reshape(-1, 3), np.asarray(res.converged, bool).reshape(-1)
 
     def tips(self, pressures_pa):
         return self.tips_converged(pressures_pa)[0]
@@ -475,7 +475,7 @@ class _ModelForward:
 
         res = solve_pose(self.design, np.asarray(pressures_pa, float).reshape(3),
                          contraction=self._contraction)
-        return np.asarray(res.tip), np.asarray(res.backbone)
+        return np.asarray(res.tip_m), np.asarray(res.backbone_m)
 
 
 def _ik_section(design, model_name, contraction, st: Settings, out: Path) -> Section:

@@ -96,12 +96,12 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     for k, fig in enumerate(load_figures(path).figures):
         rod = predict_figure(rod_design, fig)
         if fig.kind == "tip_deflection":
-            scheme = float(_paper_pose(scheme_design, fig.pressures_kpa).deflection) / MM
+            scheme = float(_paper_pose(scheme_design, fig.pressures_kpa).deflection_m) / MM
         elif fig.kind == "stiffness":
             # The paper-scheme's load path is the friction-held braid: its tangent at
             # zero load (softcath.mpam.stiffness_curve), as the report's Fig. 8.
             curve = stiffness_curve(scheme_law, scheme_design.muscle, fig.pressure_kpa * KPA)
-            scheme = curve.tangent * MM
+            scheme = curve.tangent_n_per_m * MM
         else:
             scheme = predict_figure(scheme_design, fig, scheme_law)
         rows.append(HeldOutRow(f"fitted.{k}.{fig.kind}", fig.label(), fig.unit, fig.value,
@@ -114,19 +114,19 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     # link (section 4.1: the holder extends the tip to 55 mm); the paper's scheme
     # has only the 45 mm backbone.
     v = paper("ws.max_radial")
-    cath = rod_max.catheter_tip if rod_max.catheter_tip is not None else rod_max.tip
+    cath = rod_max.catheter_tip_m if rod_max.catheter_tip_m is not None else rod_max.tip_m
     rows.append(HeldOutRow(v.key, v.label + " (rod: catheter tip)", v.unit, v.value, v.source,
                            False, float(np.hypot(*np.asarray(cath)[:2])) / MM,
-                           float(np.hypot(*sch_max.tip[:2])) / MM))
+                           float(np.hypot(*sch_max.tip_m[:2])) / MM))
 
     rod_413 = _rod_pose(rod_design, [p413, 0, 0])
     sch_413 = _paper_pose(scheme_design, [p413, 0, 0])
     v = paper("fig18.deflection_r")
     rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False,
-                           float(rod_413.deflection) / MM, float(sch_413.deflection) / MM))
+                           float(rod_413.deflection_m) / MM, float(sch_413.deflection_m) / MM))
     v = paper("fig18.force_r")
     rows.append(HeldOutRow(v.key, "equilibrium force, R at 413 kPa", v.unit, v.value,
-                           v.source, False, float(rod_413.forces[0]), float(sch_413.forces[0])))
+                           v.source, False, float(rod_413.forces_n[0]), float(sch_413.forces_n[0])))
 
     # Eq. (15): the plane of bending for R 413 + G 689 kPa (Fig. 18).
     rod_18 = _rod_pose(rod_design, [p413, p100, 0])
@@ -134,8 +134,8 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     u = np.stack([np.cos(rod_design.muscle_angles), np.sin(rod_design.muscle_angles)], axis=1)
     v = paper("fig18.angle")
     rows.append(HeldOutRow(v.key, v.label + " (R 413, G 689 kPa)", v.unit, v.value, v.source,
-                           False, _angle_to_j(u.T @ np.asarray(rod_18.forces)),
-                           math.degrees(float(sch_18.bending_plane_angle_to_j))))
+                           False, _angle_to_j(u.T @ np.asarray(rod_18.forces_n)),
+                           math.degrees(float(sch_18.bending_plane_angle_to_j_rad))))
 
     # Fig. 21: the hexagon spanned by the single-muscle reaches; its R-G corner
     # against the tip reached with R and G both at the largest pressure.
@@ -146,8 +146,8 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     rows.append(HeldOutRow(
         "ws.hexagon_corner", "R+G corner reached at 827 kPa, % of the hexagon's "
         "A_R e_R + A_G e_G", "%", 100.0, "section 5.1, Fig. 21 (the workspace is that hexagon)",
-        False, _hexagon_ratio([rod_max.tip, rod_g.tip], rod_rg.tip),
-        _hexagon_ratio([sch_max.tip, sch_g.tip], sch_rg.tip)))
+        False, _hexagon_ratio([rod_max.tip_m, rod_g.tip_m], rod_rg.tip_m),
+        _hexagon_ratio([sch_max.tip_m, sch_g.tip_m], sch_rg.tip_m)))
 
     # Section 5.3: the largest lateral tip force, measured (on the catheter tip).
     from ..kinematics.contact import blocked_tip_force
@@ -162,8 +162,8 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     # Section 2: a hemisphere section of radius 45 mm: the farthest tip from the base.
     pairs = ([pmax, 0, 0], [0, pmax, 0], [0, 0, pmax], [pmax, pmax, 0], [0, pmax, pmax],
              [pmax, 0, pmax])
-    rod_far = max(float(np.linalg.norm(_rod_pose(rod_design, p).tip)) for p in pairs)
-    sch_far = max(float(np.linalg.norm(_paper_pose(scheme_design, p).tip)) for p in pairs)
+    rod_far = max(float(np.linalg.norm(_rod_pose(rod_design, p).tip_m)) for p in pairs)
+    sch_far = max(float(np.linalg.norm(_paper_pose(scheme_design, p).tip_m)) for p in pairs)
     v = paper("ws.hemisphere")
     rows.append(HeldOutRow(v.key, v.label, v.unit, v.value, v.source, False, rod_far / MM,
                            sch_far / MM))

@@ -61,7 +61,7 @@ def _tracker_figures() -> dict:
     frames = []
     for k, p in enumerate(np.linspace(300e3, 700e3, 8)):
         pose = solve_pose(PAPER_SCHEME, [p, 0.0, 0.6 * p])
-        frames.append(degrade(render_view(cam, pose.backbone, Scene(tube=False)),
+        frames.append(degrade(render_view(cam, pose.backbone_m, Scene(tube=False)),
                               noise_sigma=5.0, blur_sigma_px=1.0, seed=k))
     tracker = TipTracker(cam)
     track, detect = [], []

@@ -89,7 +89,7 @@ def device_pose_fn(model: str) -> Callable[[EndEffectorDesign, np.ndarray], tupl
 
     def pose(design: EndEffectorDesign, p: np.ndarray):
         res = backbone_model.pose(design, p)
-        return np.asarray(res.tip, float).reshape(3), np.asarray(res.backbone, float)
+        return np.asarray(res.tip_m, float).reshape(3), np.asarray(res.backbone_m, float)
 
     return pose
 

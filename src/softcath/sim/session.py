@@ -58,7 +58,7 @@ def _model_tips(nominal: EndEffectorDesign, pressures_pa: np.ndarray) -> np.ndar
     from ..kinematics import solve_pose
 
     p = np.clip(np.asarray(pressures_pa, float), 0.0, nominal.max_pressure)
-    return np.asarray(solve_pose(nominal, p, polylines=False).tip, float).reshape(-1, 3)
+    return np.asarray(solve_pose(nominal, p, polylines=False).tip_m, float).reshape(-1, 3)
 
 
 def session_steps(record: LoopRecord, nominal: EndEffectorDesign) -> list[SessionStep]:

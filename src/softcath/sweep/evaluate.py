@@ -157,7 +157,7 @@ def _evaluate_backbone(design: EndEffectorDesign, p: np.ndarray, law: str, backb
         rows[:p.size, 0] = p
         rows[p.size:] = np.diag(np.full(3, pmax))
         pose = bm.pose(design, rows, fast=False, polylines=False)
-        tips = np.asarray(pose.tip, dtype=float)
+        tips = np.asarray(pose.tip_m, dtype=float)
         free = float(np.asarray(model_instance(law).contraction(design.muscle, pmax, 0.0)))
         tip_force = (blocked_tip_force(design, rows[p.size], mpam_model=law).blocked_force_n
                      if bm.takes_wrench else math.nan)
@@ -172,8 +172,8 @@ def _evaluate_backbone(design: EndEffectorDesign, p: np.ndarray, law: str, backb
                                      np.arctan2(alone[:, 1], alone[:, 0])).vertices_m
     except SoftcathError:
         hexagon = None
-    force = np.asarray(pose.forces, dtype=float)[:p.size, 0]
-    contraction = design.muscle.length - np.asarray(pose.mpam_lengths, dtype=float)[:p.size, 0]
+    force = np.asarray(pose.forces_n, dtype=float)[:p.size, 0]
+    contraction = design.muscle.length - np.asarray(pose.mpam_lengths_m, dtype=float)[:p.size, 0]
     out = {
         "workspace_area_mm2": math.nan if hexagon is None else polygon_area(hexagon) * 1e6,
         "hexagon_radius_mm": math.nan if hexagon is None else
@@ -220,24 +220,24 @@ def evaluate_design(design: EndEffectorDesign, pressures_pa, model, *,
         blocked = _blocked_force(design.muscle, pmax, model)
     except (SoftcathError, ValueError, ArithmeticError) as exc:
         return _nan_figures(curves, p.size, f"{type(exc).__name__}: {exc}")
-    hexagon = _hexagon(design, float(curve.radial[k]), curve.projected_tip[k])
+    hexagon = _hexagon(design, float(curve.radial_m[k]), curve.projected_tip_m[k])
     out = {
         "workspace_area_mm2": math.nan if hexagon is None else polygon_area(hexagon) * 1e6,
         "hexagon_radius_mm": math.nan if hexagon is None else
         float(np.max(np.linalg.norm(hexagon, axis=1))) * 1e3,
-        "max_deflection_mm": float(np.max(curve.deflection)) * 1e3,
-        "max_radial_mm": float(np.max(curve.radial)) * 1e3,
+        "max_deflection_mm": float(np.max(curve.deflection_m)) * 1e3,
+        "max_radial_mm": float(np.max(curve.radial_m)) * 1e3,
         "tip_force_n": blocked * design.muscle_offset / design.beam_length,
-        "muscle_force_n": float(curve.force[k]),
-        "contraction_mm": float(curve.contraction[k]) * 1e3,
+        "muscle_force_n": float(curve.force_n[k]),
+        "contraction_mm": float(curve.contraction_m[k]) * 1e3,
         "free_contraction_mm": free * 1e3,
         "converged": bool(np.all(curve.converged)),
         "error": "",
     }
     if curves:
-        out["curve"] = {"pressure_kpa": p / 1e3, "deflection_mm": curve.deflection * 1e3,
-                        "radial_mm": curve.radial * 1e3, "force_n": curve.force.copy(),
-                        "contraction_mm": curve.contraction * 1e3}
+        out["curve"] = {"pressure_kpa": p / 1e3, "deflection_mm": curve.deflection_m * 1e3,
+                        "radial_mm": curve.radial_m * 1e3, "force_n": curve.force_n.copy(),
+                        "contraction_mm": curve.contraction_m * 1e3}
     return out
 
 
@@ -254,12 +254,12 @@ def evaluate_design_reference(design: EndEffectorDesign, pressures_pa, model) ->
     defl, radial = [], []
     for v in p:
         pose = solve_pose(design, [v, 0.0, 0.0], contraction=contraction)
-        defl.append(float(pose.deflection))
-        radial.append(math.hypot(float(pose.tip[0]), float(pose.tip[1])))
+        defl.append(float(pose.deflection_m))
+        radial.append(math.hypot(float(pose.tip_m[0]), float(pose.tip_m[1])))
     pmax = max(p)
     last = solve_pose(design, [pmax, 0.0, 0.0], contraction=contraction)
     hexagon = workspace(design, samples=2, contraction=contraction,
-                        max_pressure_pa=pmax).hexagon
+                        max_pressure_pa=pmax).hexagon_m
     m = model_instance(model)
     try:
         blocked = float(m.force(design.muscle, pmax, design.muscle.length))
@@ -272,8 +272,8 @@ def evaluate_design_reference(design: EndEffectorDesign, pressures_pa, model) ->
         "max_deflection_mm": max(defl) * 1e3,
         "max_radial_mm": max(radial) * 1e3,
         "tip_force_n": blocked * design.muscle_offset / design.beam_length,
-        "muscle_force_n": eq.force,
-        "contraction_mm": eq.contraction * 1e3,
+        "muscle_force_n": eq.force_n,
+        "contraction_mm": eq.contraction_m * 1e3,
         "free_contraction_mm": float(m.contraction(design.muscle, pmax, 0.0)) * 1e3,
     }
 

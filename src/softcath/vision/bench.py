@@ -54,7 +54,7 @@ def placement_study() -> list[dict]:
 
     kpa = [(689.4, 0, 0), (0, 551.6, 0), (689.4, 689.4, 0), (413, 689.4, 0), (0, 0, 827),
            (0, 827, 827), (827, 0, 827)]
-    truths = [solve_pose(PAPER_PROTOTYPE, np.array(p) * 1e3).backbone for p in kpa]
+    truths = [solve_pose(PAPER_PROTOTYPE, np.array(p) * 1e3).backbone_m for p in kpa]
     truths += [constant_curvature_backbone(PAPER_PROTOTYPE.backbone_length, 1.2,
                                            np.radians(a), 16) for a in range(0, 360, 30)]
     rows = []
@@ -67,7 +67,7 @@ def placement_study() -> list[dict]:
             except ReconstructionError:
                 failed += 1
                 continue
-            errs.append(polyline_distance(rec.backbone, t).max() * 1e3)
+            errs.append(polyline_distance(rec.backbone_m, t).max() * 1e3)
         rows.append({"azimuths_deg": list(az), "elevation_deg": el, "poses": len(truths),
                      "failed": failed, "worst_mm": max(errs), "median_mm": float(np.median(errs)),
                      "over_0.5_mm": int(np.sum(np.array(errs) > 0.5))})
@@ -105,7 +105,7 @@ def run() -> dict:
     try:
         from ..kinematics import solve_pose
 
-        truths.append(solve_pose(PAPER_PROTOTYPE, np.array([689.4e3, 0.0, 0.0])).backbone)
+        truths.append(solve_pose(PAPER_PROTOTYPE, np.array([689.4e3, 0.0, 0.0])).backbone_m)
     except ImportError:  # the kinematics are optional for this benchmark
         pass
     t0 = time.perf_counter()
@@ -118,8 +118,8 @@ def run() -> dict:
         tip, worst = [], []
         for truth, (left, right) in zip(truths, images, strict=True):
             rec = reconstruct_pair(rig, left, right)
-            tip.append(np.linalg.norm(rec.tip - truth[-1]))
-            worst.append(polyline_distance(rec.backbone, truth).max())
+            tip.append(np.linalg.norm(rec.tip_m - truth[-1]))
+            worst.append(polyline_distance(rec.backbone_m, truth).max())
         return max(tip) * 1e3, max(worst) * 1e3
 
     tip_mm, max_mm = errors(pairs)

@@ -56,9 +56,9 @@ class CalibrationResult:
         per_pair_px: (n, 2) RMS error of each pair in the stereo fit (left, right).
         base_rms_px: RMS reprojection error of the base board in both views.
         pairs: names of the image pairs, in the order used.
-        pattern: inner corners (columns, rows); square: side of a square (m).
+        pattern: inner corners (columns, rows); square_m: side of a square (m).
         base_pair: index of the pair that fixed the base frame.
-        base_offset: position (m) of the base relative to that board's centre.
+        base_offset_m: position (m) of the base relative to that board's centre.
         converged: the base-board pose refinement met its tolerance.
     """
 
@@ -70,23 +70,23 @@ class CalibrationResult:
     base_rms_px: float
     pairs: tuple[str, ...]
     pattern: tuple[int, int]
-    square: float
+    square_m: float
     base_pair: int
-    base_offset: np.ndarray
+    base_offset_m: np.ndarray
     converged: bool
 
     def summary(self) -> dict:
         """The figures the camera file records under ``calibration`` (mm, px)."""
         return {
             "pattern": list(self.pattern),
-            "square_mm": self.square * 1e3,
+            "square_mm": self.square_m * 1e3,
             "pairs": list(self.pairs),
             "rms_left_px": self.rms_left_px,
             "rms_right_px": self.rms_right_px,
             "rms_stereo_px": self.rms_stereo_px,
             "per_pair_px": self.per_pair_px.tolist(),
             "base_pair": self.pairs[self.base_pair],
-            "base_offset_mm": (self.base_offset * 1e3).tolist(),
+            "base_offset_mm": (self.base_offset_m * 1e3).tolist(),
             "base_rms_px": self.base_rms_px,
             "baseline_mm": self.rig.baseline * 1e3,
         }
@@ -234,8 +234,8 @@ def calibrate_stereo(left_images: Sequence, right_images: Sequence,
     result = CalibrationResult(
         rig=StereoRig(left, right), rms_left_px=float(rms_l), rms_right_px=float(rms_r),
         rms_stereo_px=float(rms_s), per_pair_px=np.asarray(per_view, dtype=float).reshape(n, 2),
-        base_rms_px=base_rms, pairs=tuple(names), pattern=pattern, square=float(square),
-        base_pair=b, base_offset=offset, converged=bool(fit.success))
+        base_rms_px=base_rms, pairs=tuple(names), pattern=pattern, square_m=float(square),
+        base_pair=b, base_offset_m=offset, converged=bool(fit.success))
     rig = StereoRig(left, right, info={"calibration": result.summary()})
     return CalibrationResult(**{**result.__dict__, "rig": rig})
 

@@ -36,23 +36,23 @@ class Comparison:
     """Measured and modelled pose side by side. Metres; pressures in Pa.
 
     Attributes:
-        measured_backbone, measured_tip: from the reconstruction.
-        model_backbone, model_tip: from the model.
-        errors: (n,) distance of each measured backbone point from the model's curve.
-        tip_error, max_error, rms_error: the figures of the comparison.
-        pressures: (3,) the pressures R, G, B the model was run at (NaN if not known).
+        measured_backbone_m, measured_tip_m: from the reconstruction.
+        model_backbone_m, model_tip_m: from the model.
+        errors_m: (n,) distance of each measured backbone point from the model's curve.
+        tip_error_m, max_error_m, rms_error_m: the figures of the comparison.
+        pressures_pa: (3,) the pressures R, G, B the model was run at (NaN if not known).
         model_converged: the model's equilibrium iteration met its tolerance.
     """
 
-    measured_backbone: np.ndarray
-    measured_tip: np.ndarray
-    model_backbone: np.ndarray
-    model_tip: np.ndarray
-    errors: np.ndarray
-    tip_error: float
-    max_error: float
-    rms_error: float
-    pressures: np.ndarray
+    measured_backbone_m: np.ndarray
+    measured_tip_m: np.ndarray
+    model_backbone_m: np.ndarray
+    model_tip_m: np.ndarray
+    errors_m: np.ndarray
+    tip_error_m: float
+    max_error_m: float
+    rms_error_m: float
+    pressures_pa: np.ndarray
     model_converged: bool
 
 
@@ -63,13 +63,13 @@ def compare_with_model(measured: Reconstruction, model_backbone, model_tip=None,
     if mb.ndim != 2 or mb.shape[1] != 3 or len(mb) < 2:
         raise InputError(f"model backbone must be an (n, 3) array, got shape {mb.shape}")
     mt = mb[-1] if model_tip is None else np.asarray(model_tip, dtype=float)
-    err = polyline_distance(measured.backbone, mb)
+    err = polyline_distance(measured.backbone_m, mb)
     p = np.full(3, np.nan) if pressures is None else np.asarray(pressures, dtype=float)
-    return Comparison(measured_backbone=measured.backbone, measured_tip=measured.tip,
-                      model_backbone=mb, model_tip=mt, errors=err,
-                      tip_error=float(np.linalg.norm(measured.tip - mt)),
-                      max_error=float(err.max()), rms_error=float(np.sqrt(np.mean(err**2))),
-                      pressures=p, model_converged=bool(model_converged))
+    return Comparison(measured_backbone_m=measured.backbone_m, measured_tip_m=measured.tip_m,
+                      model_backbone_m=mb, model_tip_m=mt, errors_m=err,
+                      tip_error_m=float(np.linalg.norm(measured.tip_m - mt)),
+                      max_error_m=float(err.max()), rms_error_m=float(np.sqrt(np.mean(err**2))),
+                      pressures_pa=p, model_converged=bool(model_converged))
 
 
 def compare_pose(design, pressures_pa, measured: Reconstruction, **solve_kwargs) -> Comparison:
@@ -84,7 +84,7 @@ def compare_pose(design, pressures_pa, measured: Reconstruction, **solve_kwargs)
     if p.shape != (3,):
         raise InputError(f"need 3 pressures (R, G, B) in kPa, got shape {p.shape}")
     pose = solve_pose(design, p, **solve_kwargs)
-    return compare_with_model(measured, pose.backbone, pose.tip, pressures=p,
+    return compare_with_model(measured, pose.backbone_m, pose.tip_m, pressures=p,
                               model_converged=bool(pose.converged))
 
 
@@ -93,14 +93,14 @@ def plot_comparison(comp: Comparison, path: str | Path, title: str | None = None
     plt = pyplot()
 
     mm = 1e3
-    meas, model = comp.measured_backbone * mm, comp.model_backbone * mm
+    meas, model = comp.measured_backbone_m * mm, comp.model_backbone_m * mm
     fig = plt.figure(figsize=(10, 8.5))
     ax3 = fig.add_subplot(2, 2, 1, projection="3d")
     ax3.plot(*model.T, "-o", color="tab:blue", ms=3, label="model")
     ax3.plot(*meas.T, "-", color="tab:red", lw=2, label="measured")
-    ax3.scatter(*(comp.measured_tip * mm), color="tab:red", s=30)
+    ax3.scatter(*(comp.measured_tip_m * mm), color="tab:red", s=30)
     fit_3d_box(ax3, np.vstack([meas, model]))
-    view_across_bend(ax3, comp.model_tip[:2])
+    view_across_bend(ax3, comp.model_tip_m[:2])
     ax3.set_xlabel("x (mm)")
     ax3.set_ylabel("y (mm)")
     ax3.set_zlabel("z (mm)")
@@ -111,15 +111,15 @@ def plot_comparison(comp: Comparison, path: str | Path, title: str | None = None
         ax = fig.add_subplot(2, 2, k + 2)
         ax.plot(model[:, a], model[:, b], "-o", color="tab:blue", ms=3, label="model")
         ax.plot(meas[:, a], meas[:, b], "-", color="tab:red", lw=2, label="measured")
-        ax.plot(comp.model_tip[a] * mm, comp.model_tip[b] * mm, "s", color="tab:blue")
-        ax.plot(comp.measured_tip[a] * mm, comp.measured_tip[b] * mm, "o", color="tab:red")
+        ax.plot(comp.model_tip_m[a] * mm, comp.model_tip_m[b] * mm, "s", color="tab:blue")
+        ax.plot(comp.measured_tip_m[a] * mm, comp.measured_tip_m[b] * mm, "o", color="tab:red")
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel(f"{'xyz'[a]} (mm)")
         ax.set_ylabel(f"{'xyz'[b]} (mm)")
         ax.grid(True, alpha=0.3)
         ax.set_title(label, fontsize=9)
     head = title or "model against measurement"
-    fig.suptitle(f"{head}\ntip error {comp.tip_error * mm:.2f} mm, largest backbone error "
-                 f"{comp.max_error * mm:.2f} mm, RMS {comp.rms_error * mm:.2f} mm", fontsize=10)
+    fig.suptitle(f"{head}\ntip error {comp.tip_error_m * mm:.2f} mm, largest backbone error "
+                 f"{comp.max_error_m * mm:.2f} mm, RMS {comp.rms_error_m * mm:.2f} mm", fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)

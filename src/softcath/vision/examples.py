@@ -67,13 +67,13 @@ def write_case(out: Path, rig, name: str, kpa, scale: dict[str, float] | None = 
     d = out / name
     d.mkdir(parents=True, exist_ok=True)
     written = []
-    left, right = render_pair(rig, pose.backbone)
+    left, right = render_pair(rig, pose.backbone_m)
     for side, img in (("left", left), ("right", right)):
         cv2.imwrite(str(d / f"{side}.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         written.append(d / f"{side}.png")
     truth = {"units": "mm", "pressures_kpa": dict(zip(MUSCLE_NAMES, kpa, strict=True)),
-             "tip_mm": (pose.tip * 1e3).tolist(),
-             "backbone_mm": (pose.backbone * 1e3).tolist()}
+             "tip_mm": (pose.tip_m * 1e3).tolist(),
+             "backbone_mm": (pose.backbone_m * 1e3).tolist()}
     if scale:
         truth["device"] = {"differs_from": "the paper's prototype",
                            "scaled_fields": dict(scale)}

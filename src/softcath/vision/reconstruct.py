@@ -85,9 +85,9 @@ class Reconstruction:
     """A measured pose. Lengths in metres, image quantities in pixels.
 
     Attributes:
-        tip: (3,) tip marker position in the base frame.
-        backbone: (n, 3) backbone from the base end to the tip.
-        points: (m, 3) the triangulated centreline samples before smoothing.
+        tip_m: (3,) tip marker position in the base frame.
+        backbone_m: (n, 3) backbone from the base end to the tip.
+        points_m: (m, 3) the triangulated centreline samples before smoothing.
         reprojection_error_px: RMS distance of the reprojected curve and tip from
             what both images show.
         tip_reprojection_error_px: RMS of the tip's reprojection in the two views.
@@ -100,9 +100,9 @@ class Reconstruction:
             spacing it smooths over) settled, and in how many solves.
     """
 
-    tip: np.ndarray
-    backbone: np.ndarray
-    points: np.ndarray
+    tip_m: np.ndarray
+    backbone_m: np.ndarray
+    points_m: np.ndarray
     reprojection_error_px: float
     tip_reprojection_error_px: float
     tip_epipolar_error_px: float
@@ -114,19 +114,19 @@ class Reconstruction:
     iterations: int = 0
 
     @property
-    def length(self) -> float:
+    def length_m(self) -> float:
         """Arc length of the measured backbone (m)."""
-        return float(arc_length(self.backbone)[-1])
+        return float(arc_length(self.backbone_m)[-1])
 
     @property
-    def tip_deflection(self) -> float:
+    def tip_deflection_m(self) -> float:
         """Distance of the tip from the un-actuated axis z (m)."""
-        return float(np.hypot(self.tip[0], self.tip[1]))
+        return float(np.hypot(self.tip_m[0], self.tip_m[1]))
 
     @property
-    def bending_plane(self) -> float:
+    def bending_plane_rad(self) -> float:
         """Direction of the tip's deflection from +x (rad), as the muscle angles."""
-        return float(np.arctan2(self.tip[1], self.tip[0]))
+        return float(np.arctan2(self.tip_m[1], self.tip_m[0]))
 
 
 def load_image(path: str | Path, name: str = "image") -> np.ndarray:
@@ -245,12 +245,12 @@ def _fit_curve(points: np.ndarray, knot_spacing: float, spacing: float) -> np.nd
 class DepthSolution:
     """What :func:`solve_depths` returns: the points (n, 3) m and how the iteration went.
 
-    ``change`` is the largest depth change (m) in the last iteration.
+    ``change_m`` is the largest depth change (m) in the last iteration.
     """
 
-    points: np.ndarray
+    points_m: np.ndarray
     iterations: int
-    change: float
+    change_m: float
     converged: bool
 
 
@@ -333,8 +333,8 @@ def solve_depths(center: np.ndarray, rays: np.ndarray, matched: np.ndarray,
         change = float(np.max(np.abs(lam - previous)))
         if change < tolerance:
             break
-    return DepthSolution(points=center + lam[:, None] * rays, iterations=done,
-                         change=change, converged=change < tolerance)
+    return DepthSolution(points_m=center + lam[:, None] * rays, iterations=done,
+                         change_m=change, converged=change < tolerance)
 
 
 def _arc_bridge(curve: np.ndarray, tip: np.ndarray, spacing: float,
@@ -431,7 +431,7 @@ def reconstruct_pair(rig: StereoRig, left_image, right_image,
     weights = np.minimum(1.0, (sin_cross / np.sin(np.radians(30.0))) ** 2)
     depths = solve_depths(cam.center, rays, idx, depth, tip, s.smoothing_length,
                           s.smoothing_order, weights=weights)
-    curve = depths.points
+    curve = depths.points_m
     curve = np.vstack([curve, _arc_bridge(curve, tip, s.spacing)])
     backbone = _fit_curve(np.vstack([curve, tip]), s.knot_spacing, s.spacing)
     backbone[-1] = tip  # the spline passes within microns of it; make the ends one point
@@ -449,7 +449,7 @@ def reconstruct_pair(rig: StereoRig, left_image, right_image,
         raise ReconstructionError(
             f"the two views do not agree: the reconstructed curve reprojects {rms:.1f} px RMS "
             f"from the traced centrelines (allowed {s.max_reprojection_px:g} px)")
-    return Reconstruction(tip=tip, backbone=backbone, points=pts,
+    return Reconstruction(tip_m=tip, backbone_m=backbone, points_m=pts,
                           reprojection_error_px=rms, tip_reprojection_error_px=tip_rms,
                           tip_epipolar_error_px=epi, matched_fraction=fraction, left=dl,
                           right=dr, elapsed_s=time.perf_counter() - t0,
@@ -488,7 +488,7 @@ def draw_overlay(rig: StereoRig, rec: Reconstruction, left_image, right_image) -
         out = np.array(img, copy=True)
         trace = np.round(det.centerline_px * 4).astype(np.int32).reshape(-1, 1, 2)
         cv2.polylines(out, [trace], False, (0, 200, 0), 2, cv2.LINE_AA, shift=2)
-        proj = cam.project(rec.backbone)
+        proj = cam.project(rec.backbone_m)
         proj = proj[np.all(np.isfinite(proj), axis=1)]
         cv2.polylines(out, [np.round(proj * 4).astype(np.int32).reshape(-1, 1, 2)], False,
                       (255, 0, 255), 1, cv2.LINE_AA, shift=2)

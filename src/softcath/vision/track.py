@@ -76,7 +76,7 @@ class MarkerObservation:
     """The mark in one frame.
 
     Attributes:
-        uv: image point of the ball's centre (px), the projection of ``ray``.
+        uv_px: image point of the ball's centre (px), the projection of ``ray``.
         ray: unit direction (3,) from the camera centre to the ball's centre, base frame.
         half_angle_rad: beta, the half-angle the ball subtends.
         range_m: distance from the camera centre to the ball's centre,
@@ -88,7 +88,7 @@ class MarkerObservation:
         mode: ``"detect"`` (whole image) or ``"track"`` (window).
     """
 
-    uv: np.ndarray
+    uv_px: np.ndarray
     ray: np.ndarray
     half_angle_rad: float
     range_m: float
@@ -140,7 +140,7 @@ class TipTracker:
         self._velocity[:] = 0.0
 
     def predicted_uv(self) -> np.ndarray | None:
-        return None if self.last is None else self.last.uv + self._velocity
+        return None if self.last is None else self.last.uv_px + self._velocity
 
     def update(self, image: np.ndarray) -> MarkerObservation | None:
         """The mark in ``image`` (8-bit BGR of the camera's size), or None if it is not seen."""
@@ -162,7 +162,7 @@ class TipTracker:
             self.lost_frames += 1
             return None
         if self.last is not None:
-            self._velocity = obs.uv - self.last.uv
+            self._velocity = obs.uv_px - self.last.uv_px
         self.last = obs
         self.lost_frames = 0
         return obs
@@ -182,7 +182,7 @@ class TipTracker:
 
     def _track(self, image: np.ndarray) -> MarkerObservation | None:
         last = self.last
-        return self._measure(image, last.uv + self._velocity, last.radius_px, last.area_px,
+        return self._measure(image, last.uv_px + self._velocity, last.radius_px, last.area_px,
                              "track")
 
     def _measure(self, image, center_uv, radius_px: float, last_area: float | None,

@@ -92,10 +92,10 @@ class ImprovedModel(BaseMuscleModel):
         shape = p.shape
         crit = sol.critical.reshape(shape)
         return MuscleState(
-            model=self.name, pressure=p, force=f, contraction=sol.contraction.reshape(shape),
-            length=sol.length.reshape(shape), braid_angle=sol.theta.reshape(shape),
-            phase=phase_labels(p, crit), critical_pressure=crit,
-            contact_pressure=sol.contact_pressure.reshape(shape),
+            model=self.name, pressure_pa=p, force_n=f, contraction_m=sol.contraction.reshape(shape),
+            length_m=sol.length.reshape(shape), braid_angle_rad=sol.theta.reshape(shape),
+            phase=phase_labels(p, crit), critical_pressure_pa=crit,
+            contact_pressure_pa=sol.contact_pressure.reshape(shape),
             converged=bool(np.all(sol.converged)), iterations=sol.iterations,
             residual=float(np.max(np.abs(sol.residual))) if sol.residual.size else 0.0,
         )
