@@ -144,14 +144,19 @@ def test_close_the_loop_click_a_target_lose_the_mark_and_open_it_again(live):
     def recorded():
         with sqlite3.connect(c.recording) as db:
             lost = db.execute("SELECT COUNT(*) FROM steps WHERE flags LIKE "
-                              "'%tracking_lost%'").fetchone()[0]
+                              "'%tracking_lost%' AND measured_tip_x_mm IS NULL AND "
+                              "camera_tracking = 0").fetchone()[0]
+            seen = db.execute("SELECT COUNT(*) FROM steps WHERE flags LIKE "
+                              "'%servo_closed_loop%' AND measured_tip_x_mm IS NOT NULL AND "
+                              "camera_tracking = 1").fetchone()[0]
             events = [r[0] for r in db.execute("SELECT detail FROM events WHERE kind = "
                                                "'closed_loop' ORDER BY id")]
-        return lost, events
+        return lost, seen, events
 
     # events are committed with the next batch of steps
-    lost, events = wait_for(lambda: (r := recorded())[1] == ["on", "off"] and r, WAIT_S)
-    assert lost > 0
+    lost, seen, events = wait_for(lambda: (r := recorded())[2] == ["on", "off"] and r, WAIT_S)
+    # the steps closed on the camera carry its measured tip; the lost ones say so
+    assert lost > 0 and seen > 0
 
 
 def test_bad_clicks_are_refused_and_change_nothing(live):
