@@ -90,8 +90,9 @@ def register(sub) -> None:
                    help="instead of one target: lead the tip to N seeded targets across the "
                         "workspace in turn, --hold-s at each (a session to calibrate on, "
                         "with --record)")
-    p.add_argument("--hold-s", type=float, default=0.5,
-                   help="with --tour: time at each target, s (default 0.5)")
+    p.add_argument("--hold-s", type=float, default=1.0,
+                   help="with --tour: time at each target, s (default 1: the tip settles "
+                        "and then holds still, which is what a calibration fits)")
     add_device_args(p)
     p.add_argument("--duration-s", type=float, default=1.5,
                    help="simulated time after the step, s (default 1.5)")

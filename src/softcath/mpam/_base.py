@@ -15,7 +15,6 @@ import numpy as np
 
 from ..design import MuscleGeometry
 from ..errors import InputError, check_range
-from ..units import KPA, MM
 
 __all__ = [
     "MuscleState",
@@ -146,7 +145,7 @@ class BaseMuscleModel:
 
 def check_pressure(pressure_pa) -> np.ndarray:
     """Pressures as a float array; NaN, infinite or negative values raise :class:`InputError`."""
-    return check_range("pressure", pressure_pa, "kPa", 0.0, None, scale=1 / KPA)
+    return check_range("pressure", pressure_pa, "kPa", 0.0, None, scale=1e-3)
 
 
 def check_force(force_n) -> np.ndarray:
@@ -157,7 +156,7 @@ def check_force(force_n) -> np.ndarray:
 def check_length(muscle: MuscleGeometry, length_m) -> np.ndarray:
     """Lengths a braid of this muscle can reach: (0, b] with b = l_0 / cos(theta_0)."""
     return check_range("length", length_m, "mm", 0.0, muscle.strand_length, low_open=True,
-                       scale=1 / MM)
+                       scale=1e3)
 
 
 def broadcast_inputs(a, b) -> tuple[np.ndarray, np.ndarray]:

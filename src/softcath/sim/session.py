@@ -77,7 +77,7 @@ def session_steps(record: LoopRecord, nominal: EndEffectorDesign) -> list[Sessio
 
 
 def target_tour(nominal: EndEffectorDesign, device: SimulatedDevice, targets_m, *,
-                hold_s: float = 0.5, settings: ServoSettings | None = None) -> LoopRecord:
+                hold_s: float = 1.0, settings: ServoSettings | None = None) -> LoopRecord:
     """Closed loop to each target in turn, ``hold_s`` at each (a session to calibrate on)."""
     targets = np.asarray(targets_m, float).reshape(-1, 2)
     check_range("hold", hold_s, "s", 0.1, 60.0)
