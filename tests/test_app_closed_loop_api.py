@@ -140,13 +140,23 @@ def test_close_the_loop_click_a_target_lose_the_mark_and_open_it_again(live):
     rec = session.recorder
     wait_for(lambda: rec.stats()["rows_pending"] == 0, WAIT_S)
     assert rec.stats()["rows_unstorable"] == 0 and rec.stats()["rows_dropped"] == 0
-    with sqlite3.connect(c.recording) as db:
-        lost = db.execute("SELECT COUNT(*) FROM steps WHERE flags LIKE '%tracking_lost%'"
-                          ).fetchone()[0]
-        events = [r[0] for r in db.execute("SELECT detail FROM events WHERE kind = "
-                                           "'closed_loop' ORDER BY id")]
-    assert lost > 0
-    assert events == ["on", "off"]
+
+    def recorded():
+        with sqlite3.connect(c.recording) as db:
+            lost = db.execute("SELECT COUNT(*) FROM steps WHERE flags LIKE "
+                              "'%tracking_lost%' AND measured_tip_x_mm IS NULL AND "
+                              "camera_tracking = 0").fetchone()[0]
+            seen = db.execute("SELECT COUNT(*) FROM steps WHERE flags LIKE "
+                              "'%servo_closed_loop%' AND measured_tip_x_mm IS NOT NULL AND "
+                              "camera_tracking = 1").fetchone()[0]
+            events = [r[0] for r in db.execute("SELECT detail FROM events WHERE kind = "
+                                               "'closed_loop' ORDER BY id")]
+        return lost, seen, events
+
+    # events are committed with the next batch of steps
+    lost, seen, events = wait_for(lambda: (r := recorded())[2] == ["on", "off"] and r, WAIT_S)
+    # the steps closed on the camera carry its measured tip; the lost ones say so
+    assert lost > 0 and seen > 0
 
 
 def test_bad_clicks_are_refused_and_change_nothing(live):
@@ -155,6 +165,24 @@ def test_bad_clicks_are_refused_and_change_nothing(live):
     assert r.status_code == 422 and "u_px" in r.json()["detail"]
     assert live.post("/api/camera/target", json={"u_px": 1.0}).status_code == 422
     assert state(live)["target_mm"] == before
+
+
+def test_a_camera_that_dies_stops_the_loop_where_it_is_and_says_so(live):
+    """Last of the live tests: it ends the shared session's camera."""
+    c, session = live, live.session
+    assert c.post("/api/closed-loop", json={"on": True}).status_code == 200
+    wait_for(lambda: state(c)["servo"]["closed_loop"] is True, WAIT_S)
+    session.servo._proc._proc.kill()  # the camera's process, as a crash would end it
+    st = wait_for(lambda: (s := state(c))["servo"]["error"] and s, WAIT_S)
+    assert "camera's process ended" in st["servo"]["error"]
+    st = wait_for(lambda: (s := state(c))["step"] > st["step"] + 5 and s, WAIT_S)
+    assert "camera_stopped" in st["flags"] and "tracking_lost" in st["flags"]
+    held = st["sent_kpa"]
+    wait_for(lambda: state(c)["step"] > st["step"] + 20, WAIT_S)
+    assert state(c)["sent_kpa"] == held  # held, not chasing anything
+    assert c.post("/api/estop").status_code == 200  # and the E-stop still vents
+    wait_for(lambda: state(c)["sent_kpa"] == [0.0, 0.0, 0.0], WAIT_S)
+    assert c.post("/api/reset").status_code == 200
 
 
 # ---------------------------------------------------------------- the command

@@ -82,7 +82,7 @@ def test_close_the_loop_watch_the_camera_and_click_a_target_on_it(browser, serve
         # the line under the image says what the loop does and where the camera sees the tip
         wait("document.getElementById('readout-camera').textContent.startsWith('closed loop')")
         # the mark hidden: the banner says what the controller does
-        server.session.servo.hide_marker(2.0)
+        server.session.servo.hide_marker(5.0)  # long enough for a slow camera's frames
         wait("window.softcath.state.servo.tracking === 'lost'")
         wait("document.getElementById('banner').textContent.startsWith('TRACKING LOST')")
         assert "tracking_lost" in tab.state()["flags"]

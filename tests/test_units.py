@@ -39,7 +39,9 @@ EDGES = [
         "inverse/accuracy.py", "mpam/bench.py", "sweep/bench.py", "sweep/output.py",
         "vision/camera.py", "calibrate/plot.py", "mpam/plot.py", "inverse/trajectory.py",
         "sweep/runner.py", "vision/render.py", "hardware/backend.py", "hardware/linked.py",
-        "control/stick.py", "sim/plot.py")),
+        "control/stick.py", "sim/plot.py", "kinematics/plot.py", "kinematics/bench.py",
+        "sweep/evaluate.py", "vision/bench.py", "vision/calibrate.py", "vision/compare.py",
+        "vision/examples.py")),
 ]
 
 #: A power of ten that converts: a bare ``1e3`` / ``1e-6`` / ``1000`` next to a

@@ -319,10 +319,13 @@ class CameraServo:
             self.error = f"{type(exc).__name__}: {exc}"[:300]
         finally:
             self._ready.set()
-            # No new measurements from here: the controller holds, then follows the
-            # model alone (its lost-tracking rule), if the loop is still closed.
+            # No new measurements from here: the loop holds the controller's last
+            # set-points (until an E-stop, a reset or opening the loop), and says so.
             with self._lock:
                 self._measured = _nan2()
+                if self._closed and not self._stop.is_set():
+                    self._flags = ("servo_hold", "tracking_lost", "camera_stopped")
+                    self._mode = "hold"
 
     def _run(self) -> None:
         from ..control.pose_worker import PoseProcess
@@ -378,7 +381,9 @@ class CameraServo:
             done = proc.poll()
             if done is not None:
                 return done
-            if time.monotonic() > deadline or not proc.alive:
+            if not proc.alive:
+                raise RuntimeError("the camera's process ended")
+            if time.monotonic() > deadline:
                 self._missing += 1
                 return None
             time.sleep(0.001)

@@ -39,6 +39,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign, save_design
 from ..errors import InputError, check_choice, check_writable_path
+from ..units import MM
 from .data import Dataset, MuscleTable, TipTable, check_against_design
 from .figures import FigureTable, predict_figure
 from .params import (
@@ -312,7 +313,7 @@ class _Problem:
                 shortest = min([design.muscle.length] + [
                     float(np.nanmin(d.length)) for d in datasets
                     if isinstance(d, MuscleTable) and np.any(np.isfinite(d.length))])
-                b_hi = min(b_hi, 0.5 * shortest * 1e3 * (1 - 1e-6))
+                b_hi = min(b_hi, 0.5 * shortest / MM * (1 - 1e-6))
             if not b_lo <= v <= b_hi:
                 shown = "1/kappa" if p.name == _RECIPROCAL else p.name
                 raise InputError(f"start value {shown} = {v:.6g} {self.internal_unit(p)} is "
@@ -353,7 +354,7 @@ def _summaries(datasets, res_list) -> tuple[ResidualSummary, ...]:
     out = []
     for d, r in zip(datasets, res_list, strict=True):
         figures = isinstance(d, FigureTable)
-        mm = np.asarray(r) * (1.0 if figures else 1e3)
+        mm = np.asarray(r) * (1.0 if figures else 1 / MM)
         per_row = np.abs(mm) if mm.ndim == 1 else np.linalg.norm(mm, axis=1)
         out.append(ResidualSummary(d.source, d.kind, len(d), float(np.sqrt(np.mean(mm ** 2))),
                                    float(np.max(per_row)), mm,
@@ -545,7 +546,7 @@ def calibrate(design: EndEffectorDesign, datasets, fit, *, model=None,
         design=final, start_design=design, model=name, parameters=tuple(estimates),
         before=before, after=after, converged=converged, message=str(sol.message),
         iterations=int(sol.njev or 0), evaluations=int(sol.nfev), residual_count=m, dof=dof,
-        sigma_mm=math.nan if stated else math.sqrt(s2) * 1e3,
+        sigma_mm=math.nan if stated else math.sqrt(s2) / MM,
         correlation=corr, identifiable=identifiable,
         kinematics_converged=kin_ok, elapsed_s=time.perf_counter() - t0,
         warnings=tuple(warnings), muscle_model=mobj)

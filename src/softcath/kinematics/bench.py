@@ -37,6 +37,7 @@ import numpy as np
 
 from ..bench import timeit_us
 from ..design import PAPER_PROTOTYPE, EndEffectorDesign
+from ..units import KPA, MM
 
 __all__ = ["run"]
 
@@ -57,7 +58,7 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, big: int = 1_000_000) ->
 
     fast_c = default_contraction(design, "fast")
     ref_c = default_contraction(design, "optimization")
-    table1 = [689.4e3, 0.0, 0.0]
+    table1 = [689.4 * KPA, 0.0, 0.0]
     pose = solve_pose(design, table1, contraction=fast_c)
     # Interleaved rounds, so that both methods see the same load on a shared machine.
     fast_runs, ref_runs, same_runs = [], [], []
@@ -71,8 +72,8 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, big: int = 1_000_000) ->
         same_runs.append(timeit_us(
             lambda: solve_pose(design, table1, "optimization", contraction=ref_c),
             min_time=0.0, repeat=1))
-    fig18 = [413e3, 689.4e3, 0.0]
-    three = [689.4e3, 689.4e3, 689.4e3]
+    fig18 = [413 * KPA, 689.4 * KPA, 0.0]
+    three = [689.4 * KPA, 689.4 * KPA, 689.4 * KPA]
     pair_runs, paper_runs, three_runs = [], [], []
     for _ in range(3):
         pair_runs.append(timeit_us(lambda: solve_pose(design, fig18, contraction=fast_c),
@@ -115,7 +116,7 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, big: int = 1_000_000) ->
     def gap(la: float) -> float:
         tip10 = planar_profile(n, l0, a, la).tip
         tipcc = constant_curvature_profile(n, l0, a, la).tip
-        return float(np.linalg.norm(tip10 - tipcc)) * 1e3
+        return float(np.linalg.norm(tip10 - tipcc)) / MM
 
     la = pose.equilibria[0].muscle_length_m
     return {
@@ -137,6 +138,6 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, big: int = 1_000_000) ->
         "fk_1e6_peak_mb": (peak - base) / 2**20,
         "fk_1e6_count": big,
         "fk_constant_curvature_tip_gap_mm": gap(la),
-        "fk_constant_curvature_tip_gap_table1_mm": gap(37.4e-3),
-        "fk_table1_deflection_mm": float(pose.deflection_m) * 1e3,
+        "fk_constant_curvature_tip_gap_table1_mm": gap(37.4 * MM),
+        "fk_table1_deflection_mm": float(pose.deflection_m) / MM,
     }

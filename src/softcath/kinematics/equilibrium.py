@@ -39,6 +39,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import InputError, SoftcathError
+from ..units import KPA, MM
 from . import segments as seg
 
 __all__ = [
@@ -356,8 +357,8 @@ def _check_pressure(design: EndEffectorDesign, p) -> None:
     if not (isinstance(p, (int, float)) and math.isfinite(p)):
         raise InputError(f"pressure must be a finite number of kPa, got {p!r}")
     if p < 0 or p > design.max_pressure:
-        raise InputError(f"pressure = {p / 1e3:.6g} kPa is out of range; allowed "
-                         f"[0, {design.max_pressure / 1e3:.6g}] kPa")
+        raise InputError(f"pressure = {p / KPA:.6g} kPa is out of range; allowed "
+                         f"[0, {design.max_pressure / KPA:.6g}] kPa")
 
 
 def _next_force(f: float, g: float, f_prev: float, g_prev: float, lo: float, hi: float,
@@ -424,7 +425,7 @@ def solve_equilibrium(design: EndEffectorDesign, pressure_pa: float,
             break
         u = 1.0 - delta / lm
         if u <= 0.0:
-            raise InputError(f"contraction {delta * 1e3:.6g} mm at {pressure_pa / 1e3:.6g} kPa "
+            raise InputError(f"contraction {delta / MM:.6g} mm at {pressure_pa / KPA:.6g} kPa "
                              "leaves no muscle length")
         d = deflect(u)
         f_star = c * d

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..design import MUSCLE_NAMES, EndEffectorDesign
 from ..plotting import fit_3d_box, legend_below, pyplot, save_figure, view_across_bend
+from ..units import KPA, MM
 from .pose import PoseResult, straight_pose
 from .workspace import WorkspaceResult
 
@@ -32,15 +33,15 @@ def plot_pose(design: EndEffectorDesign, pose: PoseResult, path: str | Path,
     from the un-actuated tip, so the model's tip can be read against it.
     """
     plt, fig = _figure(11, 5)
-    back = pose.backbone_m * 1e3
-    musc = pose.muscles_m * 1e3
+    back = pose.backbone_m / MM
+    musc = pose.muscles_m / MM
     s_back, _ = straight_pose(design.replace(segments=pose.segments))
-    s_back = s_back * 1e3
+    s_back = s_back / MM
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax.plot(*s_back.T, color="0.7", ls="--", label="un-actuated")
     ax.plot(*back.T, color="k", lw=2.5, marker="o", ms=2.5, label="backbone")
     for j, name in enumerate(MUSCLE_NAMES):
-        kpa = pose.pressures_pa[j] / 1e3
+        kpa = pose.pressures_pa[j] / KPA
         ax.plot(*musc[j].T, color=_COLOURS[name], lw=1.5,
                 label=f"MPAM {name} ({kpa:.0f} kPa)")
     fit_3d_box(ax, np.vstack([back, s_back, musc.reshape(-1, 3)]))
@@ -63,7 +64,7 @@ def plot_pose(design: EndEffectorDesign, pose: PoseResult, path: str | Path,
     ax2.plot(back[:, :2] @ e, back[:, 2], color="k", lw=2.5, marker="o", ms=3)
     for j, name in enumerate(MUSCLE_NAMES):
         ax2.plot(musc[j, :, :2] @ e, musc[j, :, 2], color=_COLOURS[name], lw=1.2)
-    title = f"side view: tip deflection {pose.deflection_m * 1e3:.1f} mm"
+    title = f"side view: tip deflection {pose.deflection_m / MM:.1f} mm"
     if paper_deflection_mm is not None:
         rest = s_back[-1, 2]
         ang = np.linspace(-0.5 * np.pi, 0.1 * np.pi, 60)
@@ -87,21 +88,21 @@ def plot_workspace(design: EndEffectorDesign, ws: WorkspaceResult, path: str | P
     """Fig. 20 (deflection against pressure) and Fig. 21 (front view of the workspace)."""
     plt, fig = _figure(11, 5)
     ax = fig.add_subplot(1, 2, 1)
-    ax.plot(ws.curve_pressures_pa / 1e3, ws.curve_deflection_m * 1e3, color="k", marker=".")
-    ax.axvline(design.max_pressure / 1e3, color="0.6", ls=":")
+    ax.plot(ws.curve_pressures_pa / KPA, ws.curve_deflection_m / MM, color="k", marker=".")
+    ax.axvline(design.max_pressure / KPA, color="0.6", ls=":")
     ax.set_xlabel("pressure (kPa)")
     ax.set_ylabel("tip deflection from the initial position (mm)")
     ax.set_title("one muscle alone (Fig. 20); R, G and B share it")
     ax.grid(alpha=0.3)
     ax2 = fig.add_subplot(1, 2, 2)
-    proj = ws.projected_m * 1e3
-    dots = ax2.scatter(proj[:, 0], proj[:, 1], s=1, c=ws.deflection_m * 1e3, cmap="viridis",
+    proj = ws.projected_m / MM
+    dots = ax2.scatter(proj[:, 0], proj[:, 1], s=1, c=ws.deflection_m / MM, cmap="viridis",
                        label="modelled tip, pairs of muscles")
     fig.colorbar(dots, ax=ax2, shrink=0.8, label="tip deflection (mm)")
-    hexa = np.vstack([ws.hexagon_m, ws.hexagon_m[:1]]) * 1e3
+    hexa = np.vstack([ws.hexagon_m, ws.hexagon_m[:1]]) / MM
     ax2.plot(hexa[:, 0], hexa[:, 1], color="k", lw=1.5, label="hexagon A_i e_i (Fig. 21)")
     for j, name in enumerate(MUSCLE_NAMES):
-        v = ws.A_m[j] * np.array([np.cos(ws.directions_rad[j]), np.sin(ws.directions_rad[j])]) * 1e3
+        v = ws.A_m[j] * np.array([np.cos(ws.directions_rad[j]), np.sin(ws.directions_rad[j])]) / MM
         ax2.annotate("", xy=v, xytext=(0, 0),
                      arrowprops={"arrowstyle": "->", "color": _COLOURS[name], "lw": 2})
         ax2.text(*(v * 1.08), f"A_{name}", color=_COLOURS[name], ha="center")

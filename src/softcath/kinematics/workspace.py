@@ -21,6 +21,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import InputError, check_choice
+from ..units import KPA
 from . import equilibrium as eq
 from . import pose as ps
 from .batch import assemble, solve_rows
@@ -131,8 +132,8 @@ def workspace(design: EndEffectorDesign, *, samples: int = 58, method: str = "fa
     _check_samples(samples)
     pmax = design.max_pressure if max_pressure_pa is None else float(max_pressure_pa)
     if not (np.isfinite(pmax) and 0 < pmax <= design.max_pressure):
-        raise InputError(f"max pressure = {pmax / 1e3:.6g} kPa is out of range; allowed "
-                         f"(0, {design.max_pressure / 1e3:.6g}] kPa")
+        raise InputError(f"max pressure = {pmax / KPA:.6g} kPa is out of range; allowed "
+                         f"(0, {design.max_pressure / KPA:.6g}] kPa")
     if contraction is None:
         contraction = eq.default_contraction(design, method)
     grid = np.linspace(0.0, pmax, int(samples))
@@ -203,8 +204,8 @@ def model_workspace(design: EndEffectorDesign, model, *, samples: int = 58,
     _check_samples(samples)
     pmax = design.max_pressure if max_pressure_pa is None else float(max_pressure_pa)
     if not (np.isfinite(pmax) and 0 < pmax <= design.max_pressure):
-        raise InputError(f"max pressure = {pmax / 1e3:.6g} kPa is out of range; allowed "
-                         f"(0, {design.max_pressure / 1e3:.6g}] kPa")
+        raise InputError(f"max pressure = {pmax / KPA:.6g} kPa is out of range; allowed "
+                         f"(0, {design.max_pressure / KPA:.6g}] kPa")
     grid = np.linspace(0.0, pmax, int(samples))
     ii, jj = np.meshgrid(np.arange(grid.size), np.arange(grid.size), indexing="ij")
     ii, jj = ii.ravel(), jj.ravel()

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..design import MuscleGeometry
 from ..errors import InputError, check_range
+from ..units import KPA, MM
 
 __all__ = [
     "MuscleState",
@@ -145,7 +146,7 @@ class BaseMuscleModel:
 
 def check_pressure(pressure_pa) -> np.ndarray:
     """Pressures as a float array; NaN, infinite or negative values raise :class:`InputError`."""
-    return check_range("pressure", pressure_pa, "kPa", 0.0, None, scale=1e-3)
+    return check_range("pressure", pressure_pa, "kPa", 0.0, None, scale=1 / KPA)
 
 
 def check_force(force_n) -> np.ndarray:
@@ -156,7 +157,7 @@ def check_force(force_n) -> np.ndarray:
 def check_length(muscle: MuscleGeometry, length_m) -> np.ndarray:
     """Lengths a braid of this muscle can reach: (0, b] with b = l_0 / cos(theta_0)."""
     return check_range("length", length_m, "mm", 0.0, muscle.strand_length, low_open=True,
-                       scale=1e3)
+                       scale=1 / MM)
 
 
 def broadcast_inputs(a, b) -> tuple[np.ndarray, np.ndarray]:

@@ -65,6 +65,7 @@ import numpy as np
 
 from ..design import MuscleGeometry
 from ..errors import ConvergenceError, check_range
+from ..units import KPA, MM
 from ._base import (
     BaseMuscleModel,
     MuscleState,
@@ -232,7 +233,7 @@ class BraidEnergyModel(BaseMuscleModel):
         p = check_pressure(pressure_pa)
         lo, hi = 2.0 * g.phi + g.la_lock, 2.0 * g.phi + g.la_max
         length = check_range("length", length_m, "mm", lo, hi, high_open=True,
-                             scale=1e3)
+                             scale=1 / MM)
         p, length = broadcast_inputs(p, length)
         shape = p.shape
         f, _, _ = _forces(g, p.ravel(), (length - 2.0 * g.phi).ravel())
@@ -256,7 +257,7 @@ class BraidEnergyModel(BaseMuscleModel):
         res = bracket_solve(fun, lo, hi, xtol=1e-12, rtol=1e-14)
         if not np.all(res.converged):
             i = int(np.argmin(res.converged))
-            raise ConvergenceError(f"braid-energy model: no equilibrium at {p[i] / 1e3:.6g} "
+            raise ConvergenceError(f"braid-energy model: no equilibrium at {p[i] / KPA:.6g} "
                                    f"kPa, {f[i]:.6g} N")
         return g, res, shape
 

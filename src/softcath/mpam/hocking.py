@@ -42,6 +42,7 @@ import numpy as np
 
 from ..design import MuscleGeometry
 from ..errors import ConvergenceError, check_range
+from ..units import KPA, MM
 from ._base import (
     BaseMuscleModel,
     MuscleState,
@@ -142,7 +143,7 @@ class HockingModel(BaseMuscleModel):
         p = check_pressure(pressure_pa)
         lo, hi = 2.0 * g.phi, 2.0 * g.phi + g.l_max
         length = check_range("length", length_m, "mm", lo, hi, low_open=True, high_open=True,
-                             scale=1e3)
+                             scale=1 / MM)
         p, length = broadcast_inputs(p, length)
         return self._active_force(muscle, p, length - 2.0 * g.phi)
 
@@ -159,7 +160,7 @@ class HockingModel(BaseMuscleModel):
         res = bracket_solve(fun, lo, hi, xtol=1e-15, rtol=1e-15)
         if not np.all(res.converged):
             i = int(np.argmin(res.converged))
-            raise ConvergenceError(f"hocking model: no equilibrium at {p[i] / 1e3:.6g} kPa, "
+            raise ConvergenceError(f"hocking model: no equilibrium at {p[i] / KPA:.6g} kPa, "
                                    f"{f[i]:.6g} N")
         return res, shape
 

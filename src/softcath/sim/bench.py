@@ -1,7 +1,7 @@
 """Closed-loop figures for ``softcath bench`` (group ``servo``) and docs/closed-loop.md.
 
 All on devices drawn with :func:`~softcath.sim.mismatch.draw_mismatch` at
-15 % from the paper's prototype, seen by the endoscope camera at 60 frames
+15 % from the paper-scheme preset (``PAPER_SCHEME``), seen by the endoscope camera at 60 frames
 a second with noise of 5 levels and a 1 px blur (the vision tests' level),
 on the firmware-in-simavr pneumatics (``pneumatics="plant"``):
 

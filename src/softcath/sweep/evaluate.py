@@ -56,6 +56,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign, MuscleGeometry
 from ..errors import SoftcathError
+from ..units import KPA, MM
 
 __all__ = ["FIGURES", "CURVE_COLUMNS", "evaluate_design", "evaluate_design_reference",
            "evaluate_chunk", "polygon_area", "model_instance"]
@@ -175,22 +176,22 @@ def _evaluate_backbone(design: EndEffectorDesign, p: np.ndarray, law: str, backb
     force = np.asarray(pose.forces_n, dtype=float)[:p.size, 0]
     contraction = design.muscle.length - np.asarray(pose.mpam_lengths_m, dtype=float)[:p.size, 0]
     out = {
-        "workspace_area_mm2": math.nan if hexagon is None else polygon_area(hexagon) * 1e6,
+        "workspace_area_mm2": math.nan if hexagon is None else polygon_area(hexagon) / MM**2,
         "hexagon_radius_mm": math.nan if hexagon is None else
-        float(np.max(np.linalg.norm(hexagon, axis=1))) * 1e3,
-        "max_deflection_mm": float(np.max(deflection)) * 1e3,
-        "max_radial_mm": float(np.max(radial)) * 1e3,
+        float(np.max(np.linalg.norm(hexagon, axis=1))) / MM,
+        "max_deflection_mm": float(np.max(deflection)) / MM,
+        "max_radial_mm": float(np.max(radial)) / MM,
         "tip_force_n": tip_force,
         "muscle_force_n": float(force[k]),
-        "contraction_mm": float(contraction[k]) * 1e3,
-        "free_contraction_mm": free * 1e3,
+        "contraction_mm": float(contraction[k]) / MM,
+        "free_contraction_mm": free / MM,
         "converged": bool(np.all(pose.converged)),
         "error": "",
     }
     if curves:
-        out["curve"] = {"pressure_kpa": p / 1e3, "deflection_mm": deflection * 1e3,
-                        "radial_mm": radial * 1e3, "force_n": force.copy(),
-                        "contraction_mm": contraction * 1e3}
+        out["curve"] = {"pressure_kpa": p / KPA, "deflection_mm": deflection / MM,
+                        "radial_mm": radial / MM, "force_n": force.copy(),
+                        "contraction_mm": contraction / MM}
     return out
 
 
@@ -222,22 +223,22 @@ def evaluate_design(design: EndEffectorDesign, pressures_pa, model, *,
         return _nan_figures(curves, p.size, f"{type(exc).__name__}: {exc}")
     hexagon = _hexagon(design, float(curve.radial_m[k]), curve.projected_tip_m[k])
     out = {
-        "workspace_area_mm2": math.nan if hexagon is None else polygon_area(hexagon) * 1e6,
+        "workspace_area_mm2": math.nan if hexagon is None else polygon_area(hexagon) / MM**2,
         "hexagon_radius_mm": math.nan if hexagon is None else
-        float(np.max(np.linalg.norm(hexagon, axis=1))) * 1e3,
-        "max_deflection_mm": float(np.max(curve.deflection_m)) * 1e3,
-        "max_radial_mm": float(np.max(curve.radial_m)) * 1e3,
+        float(np.max(np.linalg.norm(hexagon, axis=1))) / MM,
+        "max_deflection_mm": float(np.max(curve.deflection_m)) / MM,
+        "max_radial_mm": float(np.max(curve.radial_m)) / MM,
         "tip_force_n": blocked * design.muscle_offset / design.beam_length,
         "muscle_force_n": float(curve.force_n[k]),
-        "contraction_mm": float(curve.contraction_m[k]) * 1e3,
-        "free_contraction_mm": free * 1e3,
+        "contraction_mm": float(curve.contraction_m[k]) / MM,
+        "free_contraction_mm": free / MM,
         "converged": bool(np.all(curve.converged)),
         "error": "",
     }
     if curves:
-        out["curve"] = {"pressure_kpa": p / 1e3, "deflection_mm": curve.deflection_m * 1e3,
-                        "radial_mm": curve.radial_m * 1e3, "force_n": curve.force_n.copy(),
-                        "contraction_mm": curve.contraction_m * 1e3}
+        out["curve"] = {"pressure_kpa": p / KPA, "deflection_mm": curve.deflection_m / MM,
+                        "radial_mm": curve.radial_m / MM, "force_n": curve.force_n.copy(),
+                        "contraction_mm": curve.contraction_m / MM}
     return out
 
 
@@ -267,14 +268,14 @@ def evaluate_design_reference(design: EndEffectorDesign, pressures_pa, model) ->
         blocked = 0.0
     eq = last.equilibria[0]
     return {
-        "workspace_area_mm2": polygon_area(hexagon) * 1e6,
-        "hexagon_radius_mm": max(math.hypot(*v) for v in hexagon) * 1e3,
-        "max_deflection_mm": max(defl) * 1e3,
-        "max_radial_mm": max(radial) * 1e3,
+        "workspace_area_mm2": polygon_area(hexagon) / MM**2,
+        "hexagon_radius_mm": max(math.hypot(*v) for v in hexagon) / MM,
+        "max_deflection_mm": max(defl) / MM,
+        "max_radial_mm": max(radial) / MM,
         "tip_force_n": blocked * design.muscle_offset / design.beam_length,
         "muscle_force_n": eq.force_n,
-        "contraction_mm": eq.contraction_m * 1e3,
-        "free_contraction_mm": float(m.contraction(design.muscle, pmax, 0.0)) * 1e3,
+        "contraction_mm": eq.contraction_m / MM,
+        "free_contraction_mm": float(m.contraction(design.muscle, pmax, 0.0)) / MM,
     }
 
 

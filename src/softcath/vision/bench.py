@@ -26,6 +26,8 @@ import time
 
 import numpy as np
 
+from ..units import KPA, MM, MS
+
 __all__ = ["run", "placement_study", "POSES", "PLACEMENTS"]
 
 #: (bend rad, bending plane deg) of the constant-curvature poses measured.
@@ -54,7 +56,7 @@ def placement_study() -> list[dict]:
 
     kpa = [(689.4, 0, 0), (0, 551.6, 0), (689.4, 689.4, 0), (413, 689.4, 0), (0, 0, 827),
            (0, 827, 827), (827, 0, 827)]
-    truths = [solve_pose(PAPER_PROTOTYPE, np.array(p) * 1e3).backbone_m for p in kpa]
+    truths = [solve_pose(PAPER_PROTOTYPE, np.array(p) * KPA).backbone_m for p in kpa]
     truths += [constant_curvature_backbone(PAPER_PROTOTYPE.backbone_length, 1.2,
                                            np.radians(a), 16) for a in range(0, 360, 30)]
     rows = []
@@ -67,7 +69,7 @@ def placement_study() -> list[dict]:
             except ReconstructionError:
                 failed += 1
                 continue
-            errs.append(polyline_distance(rec.backbone_m, t).max() * 1e3)
+            errs.append(polyline_distance(rec.backbone_m, t).max() / MM)
         rows.append({"azimuths_deg": list(az), "elevation_deg": el, "poses": len(truths),
                      "failed": failed, "worst_mm": max(errs), "median_mm": float(np.median(errs)),
                      "over_0.5_mm": int(np.sum(np.array(errs) > 0.5))})
@@ -81,7 +83,7 @@ def _median_ms(fn, repeat: int) -> float:
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1e3)
+    return float(np.median(times) / MS)
 
 
 def run() -> dict:
@@ -105,12 +107,12 @@ def run() -> dict:
     try:
         from ..kinematics import solve_pose
 
-        truths.append(solve_pose(PAPER_PROTOTYPE, np.array([689.4e3, 0.0, 0.0])).backbone_m)
+        truths.append(solve_pose(PAPER_PROTOTYPE, np.array([689.4 * KPA, 0.0, 0.0])).backbone_m)
     except ImportError:  # the kinematics are optional for this benchmark
         pass
     t0 = time.perf_counter()
     pairs = [render_pair(rig, t) for t in truths]
-    render_ms = (time.perf_counter() - t0) / len(truths) * 1e3
+    render_ms = (time.perf_counter() - t0) / len(truths) / MS
     noisy = [render_pair(rig, t, noise_sigma=5.0, blur_sigma_px=1.0, seed=k)
              for k, t in enumerate(truths)]
 
@@ -120,7 +122,7 @@ def run() -> dict:
             rec = reconstruct_pair(rig, left, right)
             tip.append(np.linalg.norm(rec.tip_m - truth[-1]))
             worst.append(polyline_distance(rec.backbone_m, truth).max())
-        return max(tip) * 1e3, max(worst) * 1e3
+        return max(tip) / MM, max(worst) / MM
 
     tip_mm, max_mm = errors(pairs)
     noisy_tip_mm, noisy_max_mm = errors(noisy)

@@ -35,6 +35,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..errors import InputError
+from ..units import MM
 from .camera import Camera, StereoRig
 from .reconstruct import load_image
 
@@ -79,16 +80,16 @@ class CalibrationResult:
         """The figures the camera file records under ``calibration`` (mm, px)."""
         return {
             "pattern": list(self.pattern),
-            "square_mm": self.square_m * 1e3,
+            "square_mm": self.square_m / MM,
             "pairs": list(self.pairs),
             "rms_left_px": self.rms_left_px,
             "rms_right_px": self.rms_right_px,
             "rms_stereo_px": self.rms_stereo_px,
             "per_pair_px": self.per_pair_px.tolist(),
             "base_pair": self.pairs[self.base_pair],
-            "base_offset_mm": (self.base_offset_m * 1e3).tolist(),
+            "base_offset_mm": (self.base_offset_m / MM).tolist(),
             "base_rms_px": self.base_rms_px,
-            "baseline_mm": self.rig.baseline * 1e3,
+            "baseline_mm": self.rig.baseline / MM,
         }
 
 
@@ -158,7 +159,7 @@ def calibrate_stereo(left_images: Sequence, right_images: Sequence,
                          f"{cols}x{rows}")
     pattern = (cols, rows)
     if not (np.isfinite(square) and square > 0):
-        raise InputError(f"square size must be a positive number of mm, got {square * 1e3:g}")
+        raise InputError(f"square size must be a positive number of mm, got {square / MM:g}")
     n = len(left_images)
     if n != len(right_images):
         raise InputError(f"{n} left images but {len(right_images)} right images: calibration "
@@ -173,7 +174,7 @@ def calibrate_stereo(left_images: Sequence, right_images: Sequence,
     offset = np.asarray(base_offset, dtype=float).reshape(-1)
     if offset.shape != (3,) or not np.all(np.isfinite(offset)):
         raise InputError(f"base offset must be 3 finite numbers of mm, got "
-                         f"{(offset * 1e3).tolist()}")
+                         f"{(offset / MM).tolist()}")
     sizes = set()
     img_l, img_r = [], []
     for k in range(n):

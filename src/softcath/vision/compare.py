@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..plotting import fit_3d_box, pyplot, save_figure, view_across_bend
+from ..units import MM
 from .geometry import polyline_distance
 from .reconstruct import Reconstruction
 
@@ -92,13 +93,12 @@ def plot_comparison(comp: Comparison, path: str | Path, title: str | None = None
     """Write a PNG of both backbones: 3-D and the front (x-y) and two side views (mm)."""
     plt = pyplot()
 
-    mm = 1e3
-    meas, model = comp.measured_backbone_m * mm, comp.model_backbone_m * mm
+    meas, model = comp.measured_backbone_m / MM, comp.model_backbone_m / MM
     fig = plt.figure(figsize=(10, 8.5))
     ax3 = fig.add_subplot(2, 2, 1, projection="3d")
     ax3.plot(*model.T, "-o", color="tab:blue", ms=3, label="model")
     ax3.plot(*meas.T, "-", color="tab:red", lw=2, label="measured")
-    ax3.scatter(*(comp.measured_tip_m * mm), color="tab:red", s=30)
+    ax3.scatter(*(comp.measured_tip_m / MM), color="tab:red", s=30)
     fit_3d_box(ax3, np.vstack([meas, model]))
     view_across_bend(ax3, comp.model_tip_m[:2])
     ax3.set_xlabel("x (mm)")
@@ -111,15 +111,15 @@ def plot_comparison(comp: Comparison, path: str | Path, title: str | None = None
         ax = fig.add_subplot(2, 2, k + 2)
         ax.plot(model[:, a], model[:, b], "-o", color="tab:blue", ms=3, label="model")
         ax.plot(meas[:, a], meas[:, b], "-", color="tab:red", lw=2, label="measured")
-        ax.plot(comp.model_tip_m[a] * mm, comp.model_tip_m[b] * mm, "s", color="tab:blue")
-        ax.plot(comp.measured_tip_m[a] * mm, comp.measured_tip_m[b] * mm, "o", color="tab:red")
+        ax.plot(comp.model_tip_m[a] / MM, comp.model_tip_m[b] / MM, "s", color="tab:blue")
+        ax.plot(comp.measured_tip_m[a] / MM, comp.measured_tip_m[b] / MM, "o", color="tab:red")
         ax.set_aspect("equal", adjustable="datalim")
         ax.set_xlabel(f"{'xyz'[a]} (mm)")
         ax.set_ylabel(f"{'xyz'[b]} (mm)")
         ax.grid(True, alpha=0.3)
         ax.set_title(label, fontsize=9)
     head = title or "model against measurement"
-    fig.suptitle(f"{head}\ntip error {comp.tip_error_m * mm:.2f} mm, largest backbone error "
-                 f"{comp.max_error_m * mm:.2f} mm, RMS {comp.rms_error_m * mm:.2f} mm", fontsize=10)
+    fig.suptitle(f"{head}\ntip error {comp.tip_error_m / MM:.2f} mm, largest backbone error "
+                 f"{comp.max_error_m / MM:.2f} mm, RMS {comp.rms_error_m / MM:.2f} mm", fontsize=10)
     fig.tight_layout()
     return save_figure(fig, path)

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..units import KPA, MM
+
 __all__ = ["EXAMPLE_CASES", "PERTURBED_CASES", "write_case", "write_examples"]
 
 #: folder name -> pressures (kPa) of R, G, B, from the paper's figures.
@@ -63,7 +65,7 @@ def write_case(out: Path, rig, name: str, kpa, scale: dict[str, float] | None = 
             design = design.replace(muscle=muscle)
         else:
             design = design.replace(**{attr: getattr(design, attr) * k})
-    pose = solve_pose(design, np.array(kpa) * 1e3)
+    pose = solve_pose(design, np.array(kpa) * KPA)
     d = out / name
     d.mkdir(parents=True, exist_ok=True)
     written = []
@@ -72,8 +74,8 @@ def write_case(out: Path, rig, name: str, kpa, scale: dict[str, float] | None = 
         cv2.imwrite(str(d / f"{side}.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
         written.append(d / f"{side}.png")
     truth = {"units": "mm", "pressures_kpa": dict(zip(MUSCLE_NAMES, kpa, strict=True)),
-             "tip_mm": (pose.tip_m * 1e3).tolist(),
-             "backbone_mm": (pose.backbone_m * 1e3).tolist()}
+             "tip_mm": (pose.tip_m / MM).tolist(),
+             "backbone_mm": (pose.backbone_m / MM).tolist()}
     if scale:
         truth["device"] = {"differs_from": "the paper's prototype",
                            "scaled_fields": dict(scale)}

@@ -15,6 +15,7 @@ import numpy as np
 
 from ...design import MuscleGeometry
 from ...errors import ConvergenceError, InputError, check_choice
+from ...units import KPA, MM
 from .._base import (
     BaseMuscleModel,
     MuscleState,
@@ -116,8 +117,8 @@ class ImprovedModel(BaseMuscleModel):
         if np.any(short):
             i = int(np.argmax(short))
             raise InputError(
-                f"length = {length[i] * 1e3:.6g} mm is shorter than the free length "
-                f"{(muscle.length - free[i]) * 1e3:.6g} mm at {p[i] / 1e3:.6g} kPa; a tensile "
+                f"length = {length[i] / MM:.6g} mm is shorter than the free length "
+                f"{(muscle.length - free[i]) / MM:.6g} mm at {p[i] / KPA:.6g} kPa; a tensile "
                 "load cannot hold it there")
         hi = np.full(p.shape, 1.0)
         for _ in range(40):
@@ -144,7 +145,7 @@ class ImprovedModel(BaseMuscleModel):
         if not np.all(sol.converged):
             i = int(np.argmin(sol.converged))
             raise ConvergenceError(
-                f"improved model: no contact equilibrium at {p[i] / 1e3:.6g} kPa, "
+                f"improved model: no contact equilibrium at {p[i] / KPA:.6g} kPa, "
                 f"{f[i]:.6g} N (residual {sol.residual[i]:.3g} Pa)")
 
     def _equilibrium(self, c: _Const, p: np.ndarray, f: np.ndarray, phi: np.ndarray
