@@ -243,3 +243,25 @@ def test_teleop_closed_loop_command_end_to_end():
     assert proc.returncode == 0, err
     summary = json.loads(out[out.index("{"):])
     assert summary["camera"]["frames"] > 0 and summary["camera"]["error"] is None
+
+
+@pytest.mark.parametrize("backend_name, tau_s, lag_s", [
+    # the first-order back-end lags by its own tau
+    ("sim", 0.03, 0.03),
+    # the firmware's plant meets a set-point within a frame (PLANT_LAG_S, docs/closed-loop.md)
+    ("simavr", 0.05, None),
+])
+def test_the_controller_is_told_the_back_ends_own_lag(backend_name, tau_s, lag_s):
+    from softcath.sim.closed_loop import PLANT_LAG_S
+
+    session = TeleopSession(PAPER_PROTOTYPE, FirstOrderBackend(PAPER_PROTOTYPE, tau_s),
+                            backend_name=backend_name, silence_s=30.0,
+                            closed_loop=ClosedLoopSpec(closed=False),
+                            loop_kwargs={"pose": "slack"})
+    try:
+        settings = session.servo.controller.settings
+        expected = PLANT_LAG_S if lag_s is None else lag_s
+        assert settings.lag_s == pytest.approx(expected)
+        assert settings.lead_s == pytest.approx(expected)
+    finally:
+        session.stop()

@@ -218,9 +218,15 @@ class TeleopSession:
         #: the closed loop on the camera (softcath.app.closed_loop.CameraServo), or None
         self.servo = None
         if closed_loop is not None:
+            from ..sim.closed_loop import servo_settings
             from .closed_loop import CameraServo
 
-            self.servo = CameraServo(design, self.loop, closed_loop)
+            # The controller's predictor and lead must be the pneumatics' own lag: the
+            # firmware's plant meets a set-point within a frame, the first-order back-end
+            # lags by its tau (docs/closed-loop.md, "Pneumatics").
+            pneumatics = "plant" if self.backend_name == "simavr" else "lag"
+            settings = servo_settings(pneumatics, getattr(backend, "tau", 0.05))
+            self.servo = CameraServo(design, self.loop, closed_loop, settings=settings)
             self.loop.set_feedback(self.servo.feedback)
         self._stop = threading.Event()
         self._watchdog = threading.Thread(target=self._watch, name="softcath-silence",
