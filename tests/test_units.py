@@ -41,7 +41,7 @@ EDGES = [
         "sweep/runner.py", "vision/render.py", "hardware/backend.py", "hardware/linked.py",
         "control/stick.py", "sim/plot.py", "kinematics/plot.py", "kinematics/bench.py",
         "sweep/evaluate.py", "vision/bench.py", "vision/calibrate.py", "vision/compare.py",
-        "vision/examples.py")),
+        "vision/examples.py", "sim/closed_loop.py", "sim/bench.py", "kinematics/rod_bench.py")),
 ]
 
 #: A power of ten that converts: a bare ``1e3`` / ``1e-6`` / ``1000`` next to a

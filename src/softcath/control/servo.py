@@ -88,6 +88,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import InputError, check_choice, check_finite, check_range
+from ..units import KPA, MM
 
 __all__ = ["ServoSettings", "ServoCommand", "ServoController", "SERVO_MODES", "CORRECTIONS"]
 
@@ -300,8 +301,8 @@ class ServoController:
         self.closed_loop = bool(closed_loop)
         st = self.settings
         self._rls = _AffineRLS(st.rls_forgetting) if st.correction == "rls" else None
-        self._onset = (_OnsetShift(st.onset_prior_kpa * 1e3, st.onset_limit_kpa * 1e3,
-                                   st.onset_noise_mm * 1e-3, st.onset_drift_kpa * 1e3)
+        self._onset = (_OnsetShift(st.onset_prior_kpa * KPA, st.onset_limit_kpa * KPA,
+                                   st.onset_noise_mm * MM, st.onset_drift_kpa * KPA)
                        if st.correction == "onset" else None)
         self.reset()
 
@@ -442,8 +443,8 @@ class ServoController:
             up, down = p.copy(), p.copy()
             up[k] = min(p[k] + h, self.design.max_pressure)
             down[k] = max(p[k] - h, 1.0)
-            J[:, col] = (self.model_xy(up) - self.model_xy(down)) / ((up[k] - down[k]) / 1e3)
-        return J * 1e3
+            J[:, col] = (self.model_xy(up) - self.model_xy(down)) / ((up[k] - down[k]) / KPA)
+        return J / MM
 
     def _move_reference(self, dt: float) -> None:
         """Lead the reference toward the target at no more than ``max_speed_m_s``."""
@@ -555,7 +556,7 @@ class ServoController:
             if held.clamped:
                 self.integral = np.asarray(held.reached_m, float) - lead
             flags.append("clamped")
-        step_max = s.max_rate_kpa_per_s * 1e3 * dt  # the first update (dt = 0) holds
+        step_max = s.max_rate_kpa_per_s * KPA * dt  # the first update (dt = 0) holds
         step = np.clip(wanted - self.pressures, -step_max, step_max)
         rate_limited = bool(np.any(np.abs(wanted - self.pressures) > step_max + 1e-9))
         if rate_limited:

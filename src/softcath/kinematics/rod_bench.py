@@ -32,6 +32,7 @@ import numpy as np
 
 from ..bench import timeit_us
 from ..design import PAPER_PROTOTYPE, EndEffectorDesign
+from ..units import KPA, MM, MS, US
 
 __all__ = ["run"]
 
@@ -44,7 +45,7 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
 
     physical = design
     design = design.replace(muscle=design.muscle.replace(law=law))
-    p = [689.4e3, 0.0, 0.0]
+    p = [689.4 * KPA, 0.0, 0.0]
     ref, wrench, uni = [], [], []
     for _ in range(3):
         ref.append(timeit_us(lambda: solve_rod(design, p), min_time=0.0, repeat=3))
@@ -80,18 +81,18 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
     phys_err = float(np.max(np.linalg.norm(phys_table.tips(pts) - tips, axis=-1)))
     return {
         "fk_rod_physical_law": physical.muscle.law,
-        "fk_rod_physical_reference_ms": float(np.median(phys_ref)) / 1e3,
+        "fk_rod_physical_reference_ms": float(np.median(phys_ref)) * US / MS,
         "fk_rod_physical_table_build_s": phys_build_s,
         "fk_rod_physical_table_points": phys_table.points,
-        "fk_rod_physical_fast_max_error_mm": phys_err * 1e3,
-        "fk_rod_reference_ms": float(np.median(ref)) / 1e3,
-        "fk_rod_wrench_ms": float(np.median(wrench)) / 1e3,
-        "fk_rod_uniform_ms": float(np.median(uni)) / 1e3,
+        "fk_rod_physical_fast_max_error_mm": phys_err / MM,
+        "fk_rod_reference_ms": float(np.median(ref)) * US / MS,
+        "fk_rod_wrench_ms": float(np.median(wrench)) * US / MS,
+        "fk_rod_uniform_ms": float(np.median(uni)) * US / MS,
         "fk_rod_table_build_s": build_s,
         "fk_rod_table_points": table.points,
         "fk_rod_fast_us": fast_us,
         "fk_rod_fast_pose_us": pose_us,
         "fk_rod_batch_poses_per_s": batch.shape[0] / best,
-        "fk_rod_fast_max_error_mm": err * 1e3,
-        "fk_rod_table_self_check_mm": table.max_error_m * 1e3,
+        "fk_rod_fast_max_error_mm": err / MM,
+        "fk_rod_table_self_check_mm": table.max_error_m / MM,
     }

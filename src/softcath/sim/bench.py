@@ -37,6 +37,7 @@ import time
 import numpy as np
 
 from ..design import PAPER_SCHEME
+from ..units import KPA, MM, MS
 
 __all__ = ["run", "MISMATCH_PCT"]
 
@@ -59,7 +60,7 @@ def _tracker_figures() -> dict:
 
     cam = endoscope_camera()
     frames = []
-    for k, p in enumerate(np.linspace(300e3, 700e3, 8)):
+    for k, p in enumerate(np.linspace(300 * KPA, 700 * KPA, 8)):
         pose = solve_pose(PAPER_SCHEME, [p, 0.0, 0.6 * p])
         frames.append(degrade(render_view(cam, pose.backbone_m, Scene(tube=False)),
                               noise_sigma=5.0, blur_sigma_px=1.0, seed=k))
@@ -75,8 +76,8 @@ def _tracker_figures() -> dict:
         tracker.update(frames[rep % len(frames)])
         detect.append(time.perf_counter() - t0)
         tracker.reset()
-    return {"vision_track_ms_per_frame": float(np.median(track)) * 1e3,
-            "vision_detect_ms_per_frame": float(np.median(detect)) * 1e3}
+    return {"vision_track_ms_per_frame": float(np.median(track)) / MS,
+            "vision_detect_ms_per_frame": float(np.median(detect)) / MS}
 
 
 def step_figures(pneumatics: str = _PNEUMATICS, progress=None) -> tuple[dict, list]:
@@ -94,30 +95,30 @@ def step_figures(pneumatics: str = _PNEUMATICS, progress=None) -> tuple[dict, li
         rows.append(r)
         compute.extend(r.record.control_ms[1:])
         if progress:
-            progress(f"target {k + 1}/12: open {r.open_loop_error_m * 1e3:.2f} mm, "
-                     f"closed {r.closed_loop_error_m * 1e3:.3f} mm")
+            progress(f"target {k + 1}/12: open {r.open_loop_error_m / MM:.2f} mm, "
+                     f"closed {r.closed_loop_error_m / MM:.3f} mm")
     reach = [r for r in rows if r.reachable]
     far = max(rows, key=lambda r: float(np.linalg.norm(r.target_m)))
     steps = []
     for seed in range(6):
         ang = math.radians(37.0 + 60.0 * seed)
-        target = 10e-3 * np.array([math.cos(ang), math.sin(ang)])
+        target = 10 * MM * np.array([math.cos(ang), math.sin(ang)])
         design = draw_mismatch(PAPER_SCHEME, MISMATCH_PCT, seed=seed).design
         with _device(design, seed, pneumatics) as dev:
             s = servo_step(PAPER_SCHEME, dev, target, solver=solver)
         steps.append(s)
         compute.extend(s.record.control_ms[1:])
         if progress:
-            progress(f"10 mm step {seed + 1}/6: {s.settling_s * 1e3:.0f} ms")
-    settle = np.array([s.settling_s for s in steps]) * 1e3
+            progress(f"10 mm step {seed + 1}/6: {s.settling_s / MS:.0f} ms")
+    settle = np.array([s.settling_s for s in steps]) / MS
     out = {
-        "servo_open_loop_error_mm": float(np.median([r.open_loop_error_m for r in rows])) * 1e3,
-        "servo_open_loop_error_max_mm": max(r.open_loop_error_m for r in rows) * 1e3,
+        "servo_open_loop_error_mm": float(np.median([r.open_loop_error_m for r in rows])) / MM,
+        "servo_open_loop_error_max_mm": max(r.open_loop_error_m for r in rows) / MM,
         "servo_open_loop_angle_far_deg": far.open_loop_angle_deg,
-        "servo_far_target_mm": float(np.linalg.norm(far.target_m)) * 1e3,
-        "servo_closed_loop_error_mm": max(r.closed_loop_error_m for r in reach) * 1e3,
+        "servo_far_target_mm": float(np.linalg.norm(far.target_m)) / MM,
+        "servo_closed_loop_error_mm": max(r.closed_loop_error_m for r in reach) / MM,
         "servo_reachable_targets": len(reach),
-        "servo_overshoot_mm": max(r.overshoot_m for r in rows + steps) * 1e3,
+        "servo_overshoot_mm": max(r.overshoot_m for r in rows + steps) / MM,
         "servo_error_reduction_min_x": min(r.open_loop_error_m / r.closed_loop_error_m
                                            for r in reach),
         "servo_settling_ms": float(np.nanmedian(settle)),
@@ -135,15 +136,15 @@ def hidden_figures(pneumatics: str = _PNEUMATICS) -> dict:
 
     design = draw_mismatch(PAPER_SCHEME, MISMATCH_PCT, seed=5).design
     with _device(design, 5, pneumatics) as dev:
-        r = servo_step(PAPER_SCHEME, dev, [7e-3, 3e-3], duration_s=2.0, hide=(0.8, 1.3))
+        r = servo_step(PAPER_SCHEME, dev, [7 * MM, 3 * MM], duration_s=2.0, hide=(0.8, 1.3))
     rec = r.record
     hidden = (rec.time_s > 0.9) & (rec.time_s < 1.3)
     held = rec.setpoints_pa[hidden]
     ok = (all(rec.mode[k] == "hold" for k in np.flatnonzero(hidden))
           and float(np.abs(held - held[0]).max()) < 1e-6 and rec.mode[-1] == "closed_loop"
-          and r.closed_loop_error_m <= 0.3e-3)
+          and r.closed_loop_error_m <= 0.3 * MM)
     return {"servo_hidden_hold_ok": bool(ok), "servo_hidden_lost_frames": r.tracking_lost_frames,
-            "servo_hidden_error_after_mm": r.closed_loop_error_m * 1e3}
+            "servo_hidden_error_after_mm": r.closed_loop_error_m / MM}
 
 
 def path_figures(pneumatics: str = _PNEUMATICS, plots: str | None = None,
@@ -159,9 +160,9 @@ def path_figures(pneumatics: str = _PNEUMATICS, plots: str | None = None,
     for shape, pts in (("line", default_line(ws)), ("circle", default_circle(ws))):
         r = servo_path(PAPER_SCHEME, lambda: _device(design, 0, pneumatics), pts, shape,
                        closed=shape == "circle")
-        out[f"servo_{shape}_rms_error_mm"] = r.rms_error_m * 1e3
-        out[f"servo_{shape}_max_error_mm"] = r.max_error_m * 1e3
-        out[f"servo_{shape}_open_loop_rms_error_mm"] = r.open_loop_rms_error_m * 1e3
+        out[f"servo_{shape}_rms_error_mm"] = r.rms_error_m / MM
+        out[f"servo_{shape}_max_error_mm"] = r.max_error_m / MM
+        out[f"servo_{shape}_open_loop_rms_error_mm"] = r.open_loop_rms_error_m / MM
         if plots:
             from pathlib import Path
 
@@ -169,8 +170,8 @@ def path_figures(pneumatics: str = _PNEUMATICS, plots: str | None = None,
 
             plot_path(r, str(Path(plots) / f"closed-loop-{shape}.png"))
         if progress:
-            progress(f"{shape}: closed {r.rms_error_m * 1e3:.3f} mm RMS, open "
-                     f"{r.open_loop_rms_error_m * 1e3:.3f} mm RMS")
+            progress(f"{shape}: closed {r.rms_error_m / MM:.3f} mm RMS, open "
+                     f"{r.open_loop_rms_error_m / MM:.3f} mm RMS")
     return out
 
 

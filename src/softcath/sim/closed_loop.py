@@ -29,6 +29,7 @@ import numpy as np
 from ..control.servo import ServoController, ServoSettings
 from ..design import EndEffectorDesign
 from ..errors import InputError, check_range
+from ..units import KPA, MM, MS
 from ..vision.track import TipTracker, front_view_tip, stereo_tip
 from .device import SimulatedDevice
 
@@ -114,7 +115,7 @@ def run_loop(device: SimulatedDevice, controller: ServoController,
         if frame is not None:
             exposed = frame.exposed_s - t0
             obs = [tr.update(img) for tr, img in zip(trackers, frame.images, strict=True)]
-            trk = (time.perf_counter() - c0) * 1e3
+            trk = (time.perf_counter() - c0) / MS
             if all(o is not None for o in obs):
                 if stereo:
                     meas3 = stereo_tip(device.rig, obs[0], obs[1])
@@ -126,7 +127,7 @@ def run_loop(device: SimulatedDevice, controller: ServoController,
         target = np.asarray(schedule(t - t0), float)
         controller.set_target(target, t - t0)
         cmd = controller.update(t - t0, meas, exposed)
-        ctl = (time.perf_counter() - c0) * 1e3
+        ctl = (time.perf_counter() - c0) / MS
         device.set_pressures(cmd.pressures_pa)
         tip, _ = device.pose()
         rows["t"].append(t - t0)
@@ -166,18 +167,18 @@ class StepResult:
 
     def summary(self) -> dict:
         def mm(v):
-            return None if v is None or not np.isfinite(v) else round(float(v) * 1e3, 4)
+            return None if v is None or not np.isfinite(v) else round(float(v) / MM, 4)
         return {
-            "target_mm": [round(float(v) * 1e3, 4) for v in self.target_m],
+            "target_mm": [round(float(v) / MM, 4) for v in self.target_m],
             "reachable": self.reachable,
             "open_loop_error_mm": mm(self.open_loop_error_m),
             "open_loop_angle_deg": round(self.open_loop_angle_deg, 3),
-            "open_loop_tip_mm": [round(float(v) * 1e3, 4) for v in self.open_loop_tip_m[:2]],
+            "open_loop_tip_mm": [round(float(v) / MM, 4) for v in self.open_loop_tip_m[:2]],
             "closed_loop_error_mm": mm(self.closed_loop_error_m),
             "settling_ms": None if not np.isfinite(self.settling_s)
-            else round(self.settling_s * 1e3, 1),
+            else round(self.settling_s / MS, 1),
             "overshoot_mm": mm(self.overshoot_m),
-            "pressures_kpa": [round(float(p) / 1e3, 3) for p in self.pressures_pa],
+            "pressures_kpa": [round(float(p) / KPA, 3) for p in self.pressures_pa],
             "tracking_lost_frames": self.tracking_lost_frames,
             "track_ms_per_frame": round(float(np.median(self.record.track_ms[1:])), 3),
             "loop_compute_ms_per_frame": round(float(np.median(self.record.control_ms[1:])),
@@ -274,7 +275,7 @@ def path_schedule(points_m: np.ndarray, speed_m_s: float, closed: bool
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     total = float(s[-1])
-    check_range("speed", speed_m_s * 1e3, "mm/s", 0.0, 100.0, low_open=True)
+    check_range("speed", speed_m_s / MM, "mm/s", 0.0, 100.0, low_open=True)
 
     def at(t: float) -> np.ndarray:
         d = min(max(t * speed_m_s, 0.0), total)
@@ -301,18 +302,18 @@ class PathResult:
     def summary(self) -> dict:
         return {
             "shape": self.shape,
-            "speed_mm_per_s": round(self.speed_m_s * 1e3, 3),
-            "rms_error_mm": round(self.rms_error_m * 1e3, 4),
-            "max_error_mm": round(self.max_error_m * 1e3, 4),
-            "open_loop_rms_error_mm": round(self.open_loop_rms_error_m * 1e3, 4),
-            "open_loop_max_error_mm": round(self.open_loop_max_error_m * 1e3, 4),
+            "speed_mm_per_s": round(self.speed_m_s / MM, 3),
+            "rms_error_mm": round(self.rms_error_m / MM, 4),
+            "max_error_mm": round(self.max_error_m / MM, 4),
+            "open_loop_rms_error_mm": round(self.open_loop_rms_error_m / MM, 4),
+            "open_loop_max_error_mm": round(self.open_loop_max_error_m / MM, 4),
             "tracking_lost_frames": self.tracking_lost_frames,
             "frames": int(self.moving.sum()),
         }
 
 
 def servo_path(nominal: EndEffectorDesign, make: Callable[[], SimulatedDevice],
-               points_m, shape: str, *, speed_m_s: float = 5e-3, closed: bool,
+               points_m, shape: str, *, speed_m_s: float = 5 * MM, closed: bool,
                settings: ServoSettings | None = None, approach_s: float = 1.0) -> PathResult:
     """Follow the path at ``speed_m_s``, closed loop and open loop, each on a fresh device
     (``settings`` default: :func:`servo_settings` of the device's pneumatics).
