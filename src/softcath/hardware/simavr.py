@@ -34,6 +34,7 @@ import numpy as np
 
 from ..design import EndEffectorDesign
 from ..errors import BackendError, InputError
+from ..units import US
 from .firmware import artifact, ensure_built
 from .linked import QUIET_S, LinkedBackend
 from .plant import PneumaticPlant
@@ -111,7 +112,7 @@ class HarnessProcess:
             self.close()
             raise BackendError(f"softcath-harness spoke an unknown protocol (magic {magic:#x})")
         self.pty = pty.rstrip(b"\0").decode()
-        self.period_s = self.period_us * 1e-6
+        self.period_s = self.period_us * US
 
     def _recv(self, n: int) -> bytes:
         buf = bytearray()

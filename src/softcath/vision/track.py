@@ -43,6 +43,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
+from ..units import MM
 from .camera import Camera, StereoRig
 
 __all__ = ["TrackerSettings", "MarkerObservation", "TipTracker", "front_view_tip",
@@ -123,7 +124,7 @@ class TipTracker:
     def __init__(self, camera: Camera, marker_radius_m: float = 4.8e-3,
                  settings: TrackerSettings | None = None) -> None:
         if not (math.isfinite(marker_radius_m) and marker_radius_m > 0):
-            raise InputError(f"marker radius {marker_radius_m * 1e3:g} mm must be > 0")
+            raise InputError(f"marker radius {marker_radius_m / MM:g} mm must be > 0")
         self.camera = camera
         self.marker_radius_m = float(marker_radius_m)
         self.settings = settings or TrackerSettings()
