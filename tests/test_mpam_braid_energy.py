@@ -12,7 +12,9 @@ from softcath.mpam import fast_contraction, get_model
 from softcath.mpam.braid_energy import (
     _c_braid,
     _energy,
+    _free_c,
     _geo,
+    _inflation_pressure,
     gap_closing_load,
     strand_strain,
     virtual_work_bound,
@@ -124,6 +126,30 @@ def test_contraction_inverts_force(p, f):
     c = float(LAW.contraction(MUSCLE, p, f))
     assume(MUSCLE.length - c < 2 * _geo(MUSCLE).phi + _geo(MUSCLE).la_max * (1 - 1e-6))
     assert float(LAW.force(MUSCLE, p, MUSCLE.length - c)) == pytest.approx(f, abs=1e-8)
+
+
+def test_unpressurised_free_tube_is_the_root_find_it_skips():
+    # Without pressure the free tube's c = 0 (homogeneous stretch) is taken without the
+    # root-find; it must be the root the bracket finds, and the forces equal to 1e-9.
+    from softcath.mpam._base import bracket_solve
+
+    g = _geo(MUSCLE)
+    la = np.linspace(g.la_lock * 1.0001, g.la_max * (1 - 1e-6), 41)
+    cb = _c_braid(g, la)
+    free = _inflation_pressure(g, la, cb) > 0.0  # the tube short of the braid at 0 Pa
+    la, cb = la[free], cb[free]
+    assert la.size > 10
+    lo = np.full(la.shape, -g.ri * g.ri * (1.0 - 1e-9))
+    found = bracket_solve(lambda x, idx: _inflation_pressure(g, la[idx], x), lo, cb,
+                          xtol=1e-24, rtol=1e-14).x
+    np.testing.assert_allclose(_free_c(g, np.zeros(la.shape), la, cb), 0.0, atol=0.0)
+    assert np.max(np.abs(found)) < 1e-9 * g.ri ** 2
+    h = 1e-30 * g.la0
+    by_root = np.imag(_energy(g, la + 1j * h, found)) / h
+    by_zero = np.imag(_energy(g, la + 1j * h, np.zeros(la.shape))) / h
+    np.testing.assert_allclose(by_zero, by_root, rtol=1e-9, atol=0.0)
+    np.testing.assert_allclose(LAW.force(MUSCLE, 0.0, la + 2 * g.phi), by_root, rtol=1e-9,
+                               atol=0.0)
 
 
 def test_vectorized_equals_scalar_calls():

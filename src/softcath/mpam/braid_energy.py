@@ -159,14 +159,25 @@ def _inflation_pressure(g: _Geo, la, c):
 
 
 def _free_c(g: _Geo, p: np.ndarray, la: np.ndarray, c_hi: np.ndarray) -> np.ndarray:
-    """c of the free tube at pressure p and length la, below the braid's c_hi."""
-    lo = np.full(p.shape, -g.ri * g.ri * (1.0 - 1e-9))
+    """c of the free tube at pressure p and length la, below the braid's c_hi.
 
-    def fun(x, idx):
-        return _inflation_pressure(g, la[idx], x) - p[idx]
+    Without pressure the stretched tube deforms homogeneously, r = R / sqrt(lambda_z):
+    c = 0 is the exact root of dU/dc = 0 (the two logarithms of
+    :func:`.hocking.wall_energy` cancel), so those points skip the root-find. The
+    rod's unpressurised muscles are free tubes at every length it asks for, and
+    this inner solve inside the outer one was most of a rod solve's cost.
+    """
+    c = np.zeros(p.shape)
+    live = p != 0.0
+    if np.any(live):
+        pl, ll = p[live], la[live]
+        lo = np.full(pl.shape, -g.ri * g.ri * (1.0 - 1e-9))
 
-    res = bracket_solve(fun, lo, c_hi, xtol=1e-24, rtol=1e-14)
-    return res.x
+        def fun(x, idx):
+            return _inflation_pressure(g, ll[idx], x) - pl[idx]
+
+        c[live] = bracket_solve(fun, lo, c_hi[live], xtol=1e-24, rtol=1e-14).x
+    return c
 
 
 def _forces(g: _Geo, p: np.ndarray, la: np.ndarray):
