@@ -253,7 +253,10 @@ def bracket_solve(fun, lo, hi, *, flo=None, fhi=None, xtol: float = 1e-14,
                      + (c_new - a_new) / (b_new - a_new) * fa_new / (fc_new - fa_new)
                      * fb_new / (fc_new - fb_new))
         t_new = np.where(iqi, t_iqi, 0.5)
-        t_new = np.clip(np.nan_to_num(t_new, nan=0.5), tl, 1.0 - tl)
+        # NaN (a degenerate interpolation) -> bisection; +-inf are clipped like the
+        # finite values. np.where, not np.nan_to_num: the same numbers, several times
+        # less overhead on the few points of a scalar solve.
+        t_new = np.clip(np.where(np.isnan(t_new), 0.5, t_new), tl, 1.0 - tl)
         t[idx] = t_new
         converged[idx[done]] = True
         active[idx[done]] = False
