@@ -391,16 +391,22 @@ _STALL_ATTEMPTS = 3
 def _pressurise_then_stall(backend, target: np.ndarray, hold_s: float):
     """Run the stand-in loop until the muscles are up, then stop it.
 
-    Returns (simulated time of the stall, frame counters then), or
+    Returns (simulated time of the loop's last heartbeat, frame counters then), or
     (None, None) when the firmware's watchdog had already tripped.
     """
     stall = threading.Event()
     failures: list[BaseException] = []
+    # simulated time of the last heartbeat the loop sent: the firmware's watchdog
+    # counts from the last frame it got, and a busy host may send it well before
+    # the moment the stall is decided
+    last_heartbeat_s = [math.nan]
 
     def host_loop() -> None:
         try:
             while not stall.wait(_HOST_LOOP_S):
                 backend.set_pressures(target)
+                with backend._lock:  # read before it is sent: the firmware gets it later
+                    last_heartbeat_s[0] = backend.time_s
                 backend.heartbeat()
         except BaseException as exc:  # reported below
             failures.append(exc)
@@ -416,13 +422,16 @@ def _pressurise_then_stall(backend, target: np.ndarray, hold_s: float):
         time.sleep(0.01)
     before = _counters(backend.link.latest)
     with backend._lock:  # between two exchanges: the trace and the clock agree
-        t_fault = backend.time_s
         stall.set()
         early = "watchdog" in backend.read().faults
     thread.join()
     if failures:
         raise failures[0]
-    return (None, None) if early else (t_fault, before)
+    if early:
+        return None, None
+    if not math.isfinite(last_heartbeat_s[0]):
+        raise BackendError("the host-stall stand-in loop sent no heartbeat before the stall")
+    return last_heartbeat_s[0], before
 
 
 def _run_host_stall(backend, pressure_pa: float, hold_s: float, observe_s: float
