@@ -116,8 +116,11 @@ def test_close_the_loop_click_a_target_lose_the_mark_and_open_it_again(live):
     wait_for(lambda: state(c)["measured_tip_mm"][0] is not None, WAIT_S)
     # the mark hidden: the page and the record say so, the set-points hold
     session.servo.hide_marker(3.0)
-    st = wait_for(lambda: (s := state(c))["servo"]["tracking"] == "lost" and s, WAIT_S)
-    assert "tracking_lost" in st["flags"] and st["measured_tip_mm"] == [None, None]
+    # (the servo block is the camera thread's latest frame; the flags are the latest 200 Hz
+    # step's, which takes that frame's flags up to one tick later: wait for both)
+    st = wait_for(lambda: (s := state(c))["servo"]["tracking"] == "lost"
+                  and "tracking_lost" in s["flags"] and s, WAIT_S)
+    assert st["measured_tip_mm"] == [None, None]
     assert st["servo"]["mode"] == "hold"
     # it goes to the last set-points it sent while it saw the tip (within its rate limit,
     # at most 0.2 s for 827 kPa) and stays there
