@@ -11,7 +11,9 @@ from softcath.design import PAPER_SCHEME
 from softcath.mpam import fast_contraction, get_model
 from softcath.mpam.braid_energy import (
     _c_braid,
+    _du_dla,
     _energy,
+    _forces,
     _free_c,
     _geo,
     _inflation_pressure,
@@ -150,6 +152,81 @@ def test_unpressurised_free_tube_is_the_root_find_it_skips():
     np.testing.assert_allclose(by_zero, by_root, rtol=1e-9, atol=0.0)
     np.testing.assert_allclose(LAW.force(MUSCLE, 0.0, la + 2 * g.phi), by_root, rtol=1e-9,
                                atol=0.0)
+
+
+def _complex_step(fun, x, h):
+    return np.imag(fun(x + 1j * h)) / h
+
+
+def test_closed_form_derivatives_equal_complex_steps_of_the_wall_energy():
+    # The solves use dU/dc and dU/dla in closed form; the reference is the complex-step
+    # derivative (exact to rounding) of the energy itself, hocking.wall_energy.
+    g = _geo(MUSCLE)
+    rng = np.random.default_rng(4)
+    la = g.la_lock + rng.uniform(0.0, 1.0, 200) * (g.la_max * 0.999 - g.la_lock)
+    c = -g.ri**2 * 0.9 + rng.uniform(0.0, 1.0, 200) * (_c_braid(g, la) + g.ri**2 * 0.9)
+    du_dc = _complex_step(lambda z: _energy(g, la, z), c, 1e-30 * g.ro**2)
+    du_dla = _complex_step(lambda z: _energy(g, z, c), la, 1e-30 * g.la0)
+    np.testing.assert_allclose(_inflation_pressure(g, la, c) * math.pi * g.la0, du_dc,
+                               rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(_du_dla(g, la, c), du_dla, rtol=1e-10, atol=1e-14)
+
+
+@settings(max_examples=60, deadline=None)
+@given(p=st.floats(0.0, 1034e3), u=st.floats(0.001, 0.999))
+def test_force_slope_is_the_derivative_of_the_force(p, u):
+    # dF/dla in closed form against a central difference of the force (both branches:
+    # the free tube and the tube on the braid).
+    g = _geo(MUSCLE)
+    la = g.la_lock + u * (g.la_max - g.la_lock)
+    h = 1e-7 * g.la0
+    pa = np.full(3, p)
+    f, contact, _, slope = _forces(g, pa, np.array([la - h, la, la + h]), slope=True)
+    assume(contact[0] == contact[2])   # not across the contact corner (a kink)
+    fd = (f[2] - f[0]) / (2 * h)
+    assert slope[1] == pytest.approx(fd, rel=2e-5, abs=1e-4)
+    force, rate = LAW.force_and_slope(MUSCLE, p, la + 2 * g.phi)
+    assert float(force) == pytest.approx(float(f[1]), rel=1e-12, abs=1e-15)
+    assert float(rate) == pytest.approx(float(slope[1]), rel=1e-12, abs=1e-12)
+
+
+def test_free_tube_wall_solves_its_inflation_balance():
+    # c of the free tube: the inflation pressure dU/dc / (pi la0) equals the pressure.
+    g = _geo(MUSCLE)
+    la = np.linspace(g.la_lock * 1.001, g.la0 * 1.03, 30)
+    cb = _c_braid(g, la)
+    p = 0.9 * _inflation_pressure(g, la, cb)      # below contact at every length
+    assert np.all(p > 0)
+    c = _free_c(g, p, la, cb)
+    assert np.all(c < cb)
+    np.testing.assert_allclose(_inflation_pressure(g, la, c), p, rtol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["braid-energy", "ideal"])
+def test_force_marks_slack_at_the_free_length(law):
+    # force_marks_slack: F <= 0 exactly at and below the free length, so the rod
+    # tells slack by the force without solving for free lengths.
+    model = get_model(law)
+    assert model.force_marks_slack
+    p = np.array([0.0, 40e3, 137e3, 300e3, P100PSI, 1034e3])
+    free = MUSCLE.length - model.contraction(MUSCLE, p, 0.0)
+    for dl, sign in ((-1e-6, -1), (1e-6, 1)):
+        f = model.force(MUSCLE, p, free + dl)
+        live = p > 0 if law == "ideal" else np.ones(p.shape, bool)  # ideal at 0 Pa: F = 0
+        assert np.all(np.sign(f[live]) == sign)
+    # and the tendon law gives the same tensions with and without the free lengths
+    from softcath.kinematics.tendons import tendon_law
+
+    tendon = tendon_law(MUSCLE, law)
+    rng = np.random.default_rng(8)
+    pp = rng.uniform(0.0, 1034e3, 300)
+    pp[:30] = 0.0
+    length = MUSCLE.length * rng.uniform(0.8, 1.04, 300)
+    with_free = tendon.tension(pp, length, tendon.free_length(pp))
+    np.testing.assert_allclose(tendon.tension(pp, length), with_free, rtol=1e-12, atol=1e-12)
+    t, slope = tendon.tension_and_slope(pp, length)
+    np.testing.assert_allclose(t, with_free, rtol=1e-12, atol=1e-12)
+    assert np.all(slope[t == 0.0] == 0.0) and np.all(slope >= 0.0)
 
 
 def test_vectorized_equals_scalar_calls():

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from softcath.design import PAPER_SCHEME
 from softcath.errors import ConvergenceError, InputError
 from softcath.mpam import ImprovedModel, get_model, stiffness_curve
-from softcath.mpam._base import bracket_solve
+from softcath.mpam._base import bracket_solve, newton_solve
 from softcath.mpam.thick_cylinder import rod_load, stuck_stiffness
 from softcath.mpam.thick_cylinder.equations import _const
 
@@ -257,6 +257,26 @@ def test_bracket_solver_matches_brentq():
     np.testing.assert_allclose(res.x, expected, rtol=1e-13)
     bad = bracket_solve(lambda x, i: x * 0 + 1.0, np.zeros(2), np.ones(2))
     assert not np.any(bad.converged)
+
+
+def test_newton_solver_matches_brentq_and_survives_bad_slopes():
+    from scipy.optimize import brentq
+
+    c = np.linspace(0.5, 20.0, 50)
+    expected = [brentq(lambda x, ci=ci: x**3 - 2 * x - ci, 0.0, 5.0, xtol=1e-15) for ci in c]
+    # From x = 0 the slope -2 points out of the bracket, and near x = 0.82 it is 0:
+    # those steps must bisect, not leave [0, 5].
+    res = newton_solve(lambda x, i: (x**3 - 2 * x - c[i], 3 * x * x - 2), np.zeros(50),
+                       np.full(50, 5.0), np.zeros(50), xtol=1e-15)
+    assert np.all(res.converged)
+    np.testing.assert_allclose(res.x, expected, rtol=1e-13)
+    # A kink (the slope jumps tenfold, as at the braid-energy law's contact boundary),
+    # with the roots below, at and above it.
+    kink = newton_solve(lambda x, i: (np.where(x < 1, x - 1, 10 * (x - 1)) + 0.3 - 0.3 * i,
+                                      np.where(x < 1, 1.0, 10.0)),
+                        np.zeros(3), np.full(3, 3.0), np.full(3, 2.5), xtol=1e-15)
+    assert np.all(kink.converged)
+    np.testing.assert_allclose(kink.x, [0.7, 1.0, 1.03], atol=1e-14)
 
 
 @pytest.mark.parametrize("name", ["improved", "hocking"])

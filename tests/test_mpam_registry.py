@@ -112,7 +112,7 @@ def test_bad_registrations_are_refused(registry):
         contraction = force = state = critical_pressure = LinearModel.contraction
 
     register_model("bare", NoFastPaths)
-    with pytest.raises(TypeError, match="missing: scalar_contraction, fast_table"):
+    with pytest.raises(TypeError, match="missing: force_and_slope, scalar_contraction, fast_table"):
         get_model("bare")
     register_model("misnamed", LinearModel)
     with pytest.raises(TypeError, match="calls itself 'linear'"):

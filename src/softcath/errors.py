@@ -101,18 +101,16 @@ def check_range(
     shown = arr * scale
     lo = None if low is None else low * scale
     hi = None if high is None else high * scale
-    allowed = format_interval(lo, hi, low_open=low_open, high_open=high_open)
-    if lo is not None:
-        bad = shown <= lo if low_open else shown < lo
-        if np.any(bad):
-            v = shown[bad].flat[0] if shown.ndim else float(shown)
-            raise InputError(f"{name} = {_fmt(v)} {unit} is out of range; allowed {allowed} {unit}")
-    if hi is not None:
-        bad = shown >= hi if high_open else shown > hi
-        if np.any(bad):
-            v = shown[bad].flat[0] if shown.ndim else float(shown)
-            raise InputError(f"{name} = {_fmt(v)} {unit} is out of range; allowed {allowed} {unit}"
-                             + _unit_slip(v, unit, lo, hi))
+    for upper, bad in ((False, None if lo is None else (shown <= lo if low_open else shown < lo)),
+                       (True, None if hi is None else (shown >= hi if high_open else shown > hi))):
+        if bad is None or not bad.any():
+            continue
+        # The message is built only here: the solvers check every call's inputs.
+        v = shown[bad].flat[0] if shown.ndim else float(shown)
+        allowed = format_interval(lo, hi, low_open=low_open, high_open=high_open)
+        slip = _unit_slip(v, unit, lo, hi) if upper else ""
+        raise InputError(f"{name} = {_fmt(v)} {unit} is out of range; allowed {allowed} {unit}"
+                         + slip)
     return arr
 
 

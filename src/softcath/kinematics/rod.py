@@ -222,21 +222,8 @@ def _arc_strains(design: EndEffectorDesign, tau: np.ndarray) -> tuple[np.ndarray
     return u, -tau.sum(axis=1) / design.axial_rigidity
 
 
-def _tension_and_slope(law: TendonLaw, p, mpam, free):
-    """Tensions (N, 3) at the MPAM lengths and their slopes dF/dL (N/m), one law call.
-
-    The slope is a forward difference over 1e-9 of the length (the law may be
-    a solve of its own: no derivative is asked of it).
-    """
-    n = p.shape[0]
-    dl = 1e-9 * np.maximum(mpam, 1e-3)
-    both = law.tension(np.concatenate([p, p]), np.concatenate([mpam, mpam + dl]),
-                       np.concatenate([free, free]))
-    return both[:n], (both[n:] - both[:n]) / dl
-
-
 def _uniform_tensions(design: EndEffectorDesign, law: TendonLaw, p: np.ndarray,
-                      free: np.ndarray, tolerance: float, max_iterations: int):
+                      free: np.ndarray | None, tolerance: float, max_iterations: int):
     """Newton's method on the three tensions of the uniform arc, rows (N, 3) at once.
 
     ``tau = F(P, L(tau))`` with ``L`` linear in ``tau`` (:func:`_compliance`),
@@ -253,7 +240,8 @@ def _uniform_tensions(design: EndEffectorDesign, law: TendonLaw, p: np.ndarray,
 
     def evaluate(tau, idx):
         lengths = l0 * (1.0 - tau @ comp)
-        t, slope = _tension_and_slope(law, p[idx], lengths * ratio, free[idx])
+        t, slope = law.tension_and_slope(p[idx], lengths * ratio,
+                                         None if free is None else free[idx])
         return t - tau, slope, lengths
 
     tau = law.tension(p, np.full(p.shape, design.muscle.length), free)
@@ -299,7 +287,7 @@ def solve_uniform(design: EndEffectorDesign, pressures_pa, *, mpam_model: str | 
     """
     p = np.atleast_2d(check_pressures(design, pressures_pa))
     law = rod_law(design, mpam_model)
-    tau, lengths, err, it = _uniform_tensions(design, law, p, law.free_length(p), tolerance,
+    tau, lengths, err, it = _uniform_tensions(design, law, p, law.slack_lengths(p), tolerance,
                                               max_iterations)
     u, eps = _arc_strains(design, tau)
     return RodState(pressures=p, curvature=u, strain=eps, tensions=tau, fibre_lengths=lengths,
@@ -401,9 +389,10 @@ def _anderson(fn, x0, scale, tolerance, max_iterations, memory=8):
     return g, extra, err <= tolerance, err, max_iterations
 
 
-def _start(design: EndEffectorDesign, law: TendonLaw, p: np.ndarray, free: np.ndarray,
+def _start(design: EndEffectorDesign, law: TendonLaw, p: np.ndarray, free: np.ndarray | None,
            n: int, start: str, tolerance: float) -> np.ndarray:
-    """The iteration's first ``x = (u (n, 3), eps (n,), tau (3,))``.
+    """The iteration's first ``x = (u (n, 3), eps (n,), tau (3,))``; ``free`` as
+    :meth:`TendonLaw.slack_lengths` gives it.
 
     ``"arc"``: the uniform arc of the same pressures (:func:`_uniform_tensions`;
     the discretised rod's solution without a wrench, so that solve then only
@@ -415,7 +404,8 @@ def _start(design: EndEffectorDesign, law: TendonLaw, p: np.ndarray, free: np.nd
     if start == "straight":
         x[4 * n:] = law.tension(p, np.full(3, design.muscle.length), free)
         return x
-    tau = _uniform_tensions(design, law, p[None, :], free[None, :], tolerance, 60)[0]
+    tau = _uniform_tensions(design, law, p[None, :], None if free is None else free[None, :],
+                            tolerance, 60)[0]
     u, eps = _arc_strains(design, tau)
     x[:3 * n] = np.tile(u[0], n)
     x[3 * n:4 * n] = eps[0]
@@ -456,7 +446,7 @@ def solve_rod(design: EndEffectorDesign, pressures_pa, *, tip_force_n=None,
     law = rod_law(design, mpam_model)
     n = int(elements)
     h = design.backbone_length / n
-    free = law.free_length(p)
+    free = law.slack_lengths(p)
     a = design.muscle_offset
     scale = np.concatenate([np.tile([design.flexural_rigidity / a, design.flexural_rigidity / a,
                                      design.torsional_rigidity / a], n),

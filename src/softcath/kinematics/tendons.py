@@ -39,6 +39,10 @@ class TendonLaw:
         self.model = mpam.get_model(model)
         self.rest_length = muscle.length
         self.longest = self._longest_length()
+        #: The law's force is <= 0 exactly where the muscle is slack (model doc), so
+        #: the free lengths (a solve per pressure) are not needed to find slack.
+        self.slack_by_force = bool(getattr(self.model, "force_marks_slack", False))
+        self.shortest = self._shortest_length() if self.slack_by_force else 0.0
         self._recent: dict[bytes, np.ndarray] = {}
 
     def _longest_length(self) -> float:
@@ -53,6 +57,22 @@ class TendonLaw:
             else:
                 hi = mid
         return lo
+
+    def _shortest_length(self) -> float:
+        """The shortest length the law's ``force`` accepts (shorter is slack: locked braid)."""
+        lo, hi = 0.0, self.rest_length
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if self._accepts(mid):
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    def slack_lengths(self, pressures_pa) -> np.ndarray | None:
+        """What :meth:`tension` needs to tell slack from taut at these pressures: the
+        free lengths, or None when the law's own force tells it (``slack_by_force``)."""
+        return None if self.slack_by_force else self.free_length(pressures_pa)
 
     def _accepts(self, length: float) -> bool:
         try:
@@ -88,18 +108,40 @@ class TendonLaw:
         """Tension (N) at each pressure (Pa) and length (m); 0 where slack.
 
         ``free_m``: the free lengths at these pressures when already known
-        (they depend on the pressure only, so a solver computes them once).
+        (they depend on the pressure only, so a solver computes them once:
+        :meth:`slack_lengths`). A law whose force marks slack itself needs none:
+        its tension is ``max(F, 0)`` from its shortest length on.
         """
+        return self._tension(pressures_pa, lengths_m, free_m, slope=False)[0]
+
+    def tension_and_slope(self, pressures_pa, lengths_m, free_m=None
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`tension` and its slope dF/dL (N/m): the law's ``force_and_slope``
+        where the muscle is taut, 0 where it is slack or held at its longest."""
+        return self._tension(pressures_pa, lengths_m, free_m, slope=True)
+
+    def _tension(self, pressures_pa, lengths_m, free_m, slope: bool):
         p, length = np.broadcast_arrays(np.asarray(pressures_pa, dtype=float),
                                         np.asarray(lengths_m, dtype=float))
-        free = self.free_length(p) if free_m is None else np.broadcast_to(free_m, p.shape)
-        taut = length > free
+        if free_m is not None:
+            taut = length > np.broadcast_to(free_m, p.shape)
+        elif self.slack_by_force:
+            taut = length > self.shortest
+        else:
+            taut = length > self.free_length(p)
         out = np.zeros(p.shape)
+        rate = np.zeros(p.shape) if slope else None
         if np.any(taut):
             held = np.minimum(length[taut], self.longest)
-            out[taut] = np.maximum(
-                np.asarray(self.model.force(self.muscle, p[taut], held), dtype=float), 0.0)
-        return out
+            if slope:
+                f, df = self.model.force_and_slope(self.muscle, p[taut], held)
+                pulls = np.asarray(f, dtype=float) > 0.0
+                rate[taut] = np.where(pulls & (length[taut] < self.longest),
+                                      np.asarray(df, dtype=float), 0.0)
+            else:
+                f = self.model.force(self.muscle, p[taut], held)
+            out[taut] = np.maximum(np.asarray(f, dtype=float), 0.0)
+        return out, rate
 
 
 @lru_cache(maxsize=32)

@@ -29,6 +29,7 @@ __all__ = [
     "broadcast_inputs",
     "phase_labels",
     "bracket_solve",
+    "newton_solve",
     "BracketResult",
     "StiffnessCurve",
     "stiffness_curve",
@@ -85,10 +86,11 @@ ScalarContraction = Callable[[float, float], float]
 class MuscleModel(Protocol):
     """What every MPAM model provides (``ideal``, ``tondu``, ``hocking``, ``improved``).
 
-    The first four methods are the model. The last two are the fast paths of
-    :func:`softcath.mpam.fast_contraction`, which a model may decline (return
-    None); :class:`BaseMuscleModel` gives both their defaults, so a new model
-    that subclasses it writes only the first four.
+    The first four methods are the model. ``force_and_slope`` serves the rod's
+    Newton solves (:mod:`softcath.kinematics.rod`); the last two are the fast
+    paths of :func:`softcath.mpam.fast_contraction`, which a model may decline
+    (return None). :class:`BaseMuscleModel` gives all three their defaults, so a
+    new model that subclasses it writes only the first four.
     """
 
     name: str
@@ -107,6 +109,11 @@ class MuscleModel(Protocol):
 
     def critical_pressure(self, muscle: MuscleGeometry, force_n=0.0) -> np.ndarray:
         """Pressure (Pa) below which the muscle lengthens under axial load ``force_n`` (N)."""
+        ...
+
+    def force_and_slope(self, muscle: MuscleGeometry, pressure_pa, length_m
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`force` (N) and its slope dF/dL (N/m) at fixed pressure, for Newton solves."""
         ...
 
     def scalar_contraction(self, muscle: MuscleGeometry) -> ScalarContraction | None:
@@ -130,6 +137,24 @@ class BaseMuscleModel:
     model with a corner inside the range overrides :meth:`fast_table`, as the
     improved model does).
     """
+
+    #: True when :meth:`force` accepts every length from the braid's locking length
+    #: up and is <= 0 exactly at and below the free length (the force rises with the
+    #: length): the rod then tells a slack muscle by its force, without solving for
+    #: the free lengths (:class:`softcath.kinematics.tendons.TendonLaw`).
+    force_marks_slack = False
+
+    def force_and_slope(self, muscle: MuscleGeometry, pressure_pa, length_m
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """Force and a forward-difference slope over 1e-9 of the length (one call of
+        :meth:`force`); a model with a closed-form slope overrides it."""
+        p, length = broadcast_inputs(pressure_pa, length_m)
+        dl = 1e-9 * np.maximum(length, 1e-3)
+        both = np.asarray(self.force(muscle, np.concatenate([p.ravel(), p.ravel()]),
+                                     np.concatenate([length.ravel(), (length + dl).ravel()])),
+                          dtype=float)
+        f, f_dl = both[:p.size].reshape(p.shape), both[p.size:].reshape(p.shape)
+        return f, (f_dl - f) / dl
 
     def scalar_contraction(self, muscle: MuscleGeometry) -> ScalarContraction | None:
         return None
@@ -261,6 +286,52 @@ def bracket_solve(fun, lo, hi, *, flo=None, fhi=None, xtol: float = 1e-14,
         converged[idx[done]] = True
         active[idx[done]] = False
     return BracketResult(x=x, fx=fx, converged=converged & ~bad, iterations=it)
+
+
+def newton_solve(fun, lo, hi, x0, *, xtol: float = 1e-14, rtol: float = 4e-16,
+                 max_iter: int = 100) -> BracketResult:
+    """Roots of ``fun`` on brackets ``[lo, hi]`` elementwise, by Newton's method kept inside.
+
+    ``fun(x, idx) -> (f, df/dx)`` for the points ``idx`` still iterating (as
+    :func:`bracket_solve`'s ``fun``, with the slope beside the value); ``f``
+    must be negative at ``lo`` and positive at ``hi`` (the rising functions of
+    the MPAM laws; never evaluated there). Every evaluation narrows the bracket
+    by its sign; a Newton step that would leave the bracket (or a zero slope)
+    bisects instead, so it converges wherever bisection would, and
+    quadratically near a simple root: a closed-form slope costs less than the
+    extra evaluations of a slope-free method. Stops when a step or the bracket
+    is below ``2 rtol |x| + xtol / 2``; ``fx`` is ``f`` at the last point
+    evaluated, one step before ``x`` (an upper bound of the residual at ``x``).
+    """
+    lo = np.array(lo, dtype=float, copy=True).ravel()
+    hi = np.array(hi, dtype=float, copy=True).ravel()
+    x = np.clip(np.array(x0, dtype=float, copy=True).ravel(), lo, hi)
+    fx = np.full(x.shape, np.nan)
+    converged = np.zeros(x.shape, dtype=bool)
+    todo = np.arange(x.size)
+    it = 0
+    while todo.size and it < max_iter:
+        it += 1
+        xt = x[todo]
+        f, df = fun(xt, todo)
+        f = np.asarray(f, dtype=float).ravel()
+        fx[todo] = f
+        below = f < 0.0
+        lo[todo] = np.where(below, xt, lo[todo])
+        hi[todo] = np.where(below, hi[todo], xt)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = xt - f / np.asarray(df, dtype=float).ravel()
+        tol = 2.0 * rtol * np.abs(xt) + 0.5 * xtol
+        # A step below the tolerance is taken as it is (it may touch the bound xt
+        # itself has just become); a longer one must land strictly inside.
+        small = np.abs(step - xt) <= tol
+        inside = small | ((step > lo[todo]) & (step < hi[todo]))
+        nxt = np.where(inside, step, 0.5 * (lo[todo] + hi[todo]))
+        done = (f == 0.0) | small | (hi[todo] - lo[todo] <= tol)
+        x[todo] = np.where(f == 0.0, xt, nxt)
+        converged[todo[done]] = True
+        todo = todo[~done]
+    return BracketResult(x=x, fx=fx, converged=converged, iterations=it)
 
 
 def scalar_or_array(x: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:

@@ -73,14 +73,11 @@ from ._base import (
     broadcast_inputs,
     check_force,
     check_pressure,
+    newton_solve,
 )
 from .hocking import wall_energy
 
 __all__ = ["BraidEnergyModel", "virtual_work_bound", "strand_strain"]
-
-#: Complex-step size relative to the quantity (derivatives exact to rounding).
-_H = 1e-30
-
 
 @dataclass(frozen=True)
 class _Geo:
@@ -94,6 +91,8 @@ class _Geo:
     la_lock: float  # ba / sqrt(3): the ideal braid's locking length
     la_max: float   # the braid closes the bore (energy diverges)
     c10: float      # neo-Hookean constant E / 6 (Pa)
+    a0: float       # r_o^2 - r_i^2 (m^2)
+    log_r: float    # ln(r_o / r_i)
 
 
 def virtual_work_bound(muscle: MuscleGeometry, pressure_pa, length_m):
@@ -131,7 +130,8 @@ def _geo(muscle: MuscleGeometry) -> _Geo:
         raise ConvergenceError("braid-energy model: the braid closes the bore at rest")
     la_max = brentq(bore, la0, ba * (1 - 1e-12), xtol=1e-16)
     return _Geo(la0=la0, ba=ba, rb2=rb2, k=k, ri=ri, ro=ro, phi=muscle.frustum_length,
-                la_lock=ba / math.sqrt(3.0), la_max=la_max, c10=muscle.bladder_modulus / 6.0)
+                la_lock=ba / math.sqrt(3.0), la_max=la_max, c10=muscle.bladder_modulus / 6.0,
+                a0=ro * ro - ri * ri, log_r=math.log(ro / ri))
 
 
 def _c_braid(g: _Geo, la):
@@ -140,63 +140,108 @@ def _c_braid(g: _Geo, la):
 
 
 def _energy(g: _Geo, la, c):
+    """The bladder's strain energy U (J) at active length ``la`` and wall state ``c``.
+
+    :func:`.hocking.wall_energy` itself; the solves below use its derivatives in
+    closed form (:func:`_wall`), and the tests check those against complex-step
+    derivatives of this function.
+    """
     return wall_energy(g.la0, g.ri, g.ro, la / g.la0, c, g.c10, 0.0)
 
 
-def _du_dc(g: _Geo, la, c):
-    h = _H * g.ro * g.ro
-    return np.imag(_energy(g, la, c + 1j * h)) / h
+def _wall(g: _Geo, c):
+    """``S(c)`` and its first two derivatives, with ``U = pi c10 la0 (S la0 / la + a0 (lz^2 - 3))``.
 
-
-def _du_dla(g: _Geo, la, c):
-    h = _H * g.la0
-    return np.imag(_energy(g, la + 1j * h, c)) / h
+    ``S = 2 a0 + 2 c ln(r_o / r_i) - c ln((r_o^2 + c) / (r_i^2 + c))`` is the
+    wall's integral of the hoop and radial stretches (:func:`.hocking.wall_energy`,
+    neo-Hookean). ``S'' = a0 (A r_i^2 + B r_o^2) / (A B)^2 > 0`` with
+    ``A = r_o^2 + c``, ``B = r_i^2 + c``: the inflation pressure rises
+    monotonically with ``c``, so the free tube's ``c`` is a unique root.
+    """
+    big = g.ro * g.ro + c
+    small = g.ri * g.ri + c
+    ab = big * small
+    log_ratio = np.log(big / small)
+    s = 2.0 * g.a0 + 2.0 * c * g.log_r - c * log_ratio
+    s_c = 2.0 * g.log_r - log_ratio + c * g.a0 / ab
+    s_cc = g.a0 * (big * g.ri * g.ri + small * g.ro * g.ro) / (ab * ab)
+    return s, s_c, s_cc
 
 
 def _inflation_pressure(g: _Geo, la, c):
-    """Pressure (Pa) that holds a free tube at (la, c): dU/dc / (pi la0)."""
-    return _du_dc(g, la, c) / (math.pi * g.la0)
+    """Pressure (Pa) that holds a free tube at (la, c): dU/dc / (pi la0) = c10 S'(c) la0 / la."""
+    return g.c10 * _wall(g, c)[1] * g.la0 / la
+
+
+def _du_dla(g: _Geo, la, c):
+    """dU/dla (N) at fixed ``c`` (:func:`_wall`)."""
+    return math.pi * g.c10 * (2.0 * g.a0 * la / g.la0 - _wall(g, c)[0] * (g.la0 / la) ** 2)
 
 
 def _free_c(g: _Geo, p: np.ndarray, la: np.ndarray, c_hi: np.ndarray) -> np.ndarray:
     """c of the free tube at pressure p and length la, below the braid's c_hi.
 
-    Without pressure the stretched tube deforms homogeneously, r = R / sqrt(lambda_z):
-    c = 0 is the exact root of dU/dc = 0 (the two logarithms of
-    :func:`.hocking.wall_energy` cancel), so those points skip the root-find. The
-    rod's unpressurised muscles are free tubes at every length it asks for, and
-    this inner solve inside the outer one was most of a rod solve's cost.
+    The root of ``S'(c) = p la / (c10 la0)`` (:func:`_wall`; ``S'`` rises
+    monotonically) by :func:`newton_solve`. Without pressure
+    the stretched tube deforms homogeneously, r = R / sqrt(lambda_z): c = 0 is
+    the exact root (the two logarithms cancel), taken without iterating; the
+    rod's unpressurised muscles are free tubes at every length it asks for.
     """
     c = np.zeros(p.shape)
-    live = p != 0.0
-    if np.any(live):
-        pl, ll = p[live], la[live]
-        lo = np.full(pl.shape, -g.ri * g.ri * (1.0 - 1e-9))
+    live = np.flatnonzero(p != 0.0)
+    if live.size == 0:
+        return c
+    target = p[live] * la[live] / (g.c10 * g.la0)
+    lo = np.full(live.shape, -g.ri * g.ri * (1.0 - 1e-9))
+    hi = c_hi[live]
+    # First guess from the slope at c = 0, S''(0) = 2 a0 / (r_i r_o)^2.
+    x0 = target * (g.ri * g.ro) ** 2 / (2.0 * g.a0)
 
-        def fun(x, idx):
-            return _inflation_pressure(g, ll[idx], x) - pl[idx]
+    def fun(x, idx):
+        _, s_c, s_cc = _wall(g, x)
+        return s_c - target[idx], s_cc
 
-        c[live] = bracket_solve(fun, lo, c_hi[live], xtol=1e-24, rtol=1e-14).x
+    res = newton_solve(fun, lo, hi, x0, xtol=2e-24, rtol=5e-15)
+    if not np.all(res.converged):  # pragma: no cover - a monotone function in a bracket
+        raise ConvergenceError("braid-energy model: the free tube's wall did not converge")
+    c[live] = res.x
     return c
 
 
-def _forces(g: _Geo, p: np.ndarray, la: np.ndarray):
-    """(force N, contact bool, c) at pressure p and active length la (flat arrays)."""
+def _forces(g: _Geo, p: np.ndarray, la: np.ndarray, slope: bool = False):
+    """(force N, contact bool, c) at pressure p and active length la (flat arrays).
+
+    With ``slope`` also dF/dla (N/m) as a fourth item, in closed form: along
+    the braid ``c = c_b(la)``; on the free tube ``dc/dla = p / (c10 la0 S'')``
+    from differentiating its inflation balance.
+    """
     cb = _c_braid(g, la)
-    contact = _inflation_pressure(g, la, cb) <= p
-    force = np.empty(p.shape)
-    c = cb.copy()
-    if np.any(contact):
-        i = contact
-        hl = _H * g.la0
-        lac = la[i] + 1j * hl
-        du = np.imag(_energy(g, lac, _c_braid(g, lac))) / hl
-        force[i] = p[i] * (3.0 * la[i] ** 2 - g.ba ** 2) / g.k + du
+    s, s_c, s_cc = _wall(g, cb)
+    ratio = g.la0 / la
+    contact = g.c10 * s_c * ratio <= p
+    scale = math.pi * g.c10
+    # Braid radius: c_b = lz r_b2 (1 - la^2 / ba^2) - r_o^2, and its first two derivatives.
+    cb1 = g.rb2 / g.la0 * (1.0 - 3.0 * (la / g.ba) ** 2)
+    c = cb
     if not np.all(contact):
         j = ~contact
+        c = cb.copy()
         c[j] = _free_c(g, p[j], la[j], cb[j])
-        force[j] = _du_dla(g, la[j], c[j])
-    return force, contact, c
+        s, s_c, s_cc = (np.where(contact, v, w) for v, w in zip((s, s_c, s_cc), _wall(g, c),
+                                                                 strict=True))
+    u_la = scale * (2.0 * g.a0 * la / g.la0 - s * ratio * ratio)   # dU/dla at fixed c
+    u_c = scale * g.la0 * s_c * ratio                               # dU/dc
+    gas = p * (3.0 * la * la - g.ba * g.ba) / g.k
+    force = np.where(contact, gas + u_la + u_c * cb1, u_la)
+    if not slope:
+        return force, contact, c
+    u_lala = scale * (2.0 * g.a0 / g.la0 + 2.0 * s * ratio * ratio / la)
+    u_lac = -scale * s_c * ratio * ratio
+    u_cc = scale * g.la0 * s_cc * ratio
+    cb2 = -6.0 * g.rb2 * la / (g.la0 * g.ba * g.ba)
+    on_braid = 6.0 * p * la / g.k + u_lala + 2.0 * u_lac * cb1 + u_cc * cb1 * cb1 + u_c * cb2
+    free = u_lala + u_lac * p / (g.c10 * g.la0 * s_cc)
+    return force, contact, c, np.where(contact, on_braid, free)
 
 
 def _boundary(g: _Geo, la: np.ndarray):
@@ -232,6 +277,7 @@ class BraidEnergyModel(BaseMuscleModel):
     """Braid, gas and neo-Hookean bladder by energy, with the gap (module doc); no friction."""
 
     name = "braid-energy"
+    force_marks_slack = True  # the force rises with the length, zero at the free length
 
     def force(self, muscle: MuscleGeometry, pressure_pa, length_m) -> np.ndarray:
         """Axial tension (N) at pressure (Pa) and total length (m).
@@ -241,31 +287,45 @@ class BraidEnergyModel(BaseMuscleModel):
         would have to be pushed to stay that short: a real muscle is slack there.
         """
         g = _geo(muscle)
-        p = check_pressure(pressure_pa)
-        lo, hi = 2.0 * g.phi + g.la_lock, 2.0 * g.phi + g.la_max
-        length = check_range("length", length_m, "mm", lo, hi, high_open=True,
-                             scale=1 / MM)
-        p, length = broadcast_inputs(p, length)
+        p, length = self._checked(g, pressure_pa, length_m)
         shape = p.shape
         f, _, _ = _forces(g, p.ravel(), (length - 2.0 * g.phi).ravel())
         return f.reshape(shape)
 
+    def force_and_slope(self, muscle: MuscleGeometry, pressure_pa, length_m):
+        """:meth:`force` and its slope dF/dL (N/m) in closed form (:func:`_forces`)."""
+        g = _geo(muscle)
+        p, length = self._checked(g, pressure_pa, length_m)
+        shape = p.shape
+        f, _, _, slope = _forces(g, p.ravel(), (length - 2.0 * g.phi).ravel(), slope=True)
+        return f.reshape(shape), slope.reshape(shape)
+
+    @staticmethod
+    def _checked(g: _Geo, pressure_pa, length_m):
+        p = check_pressure(pressure_pa)
+        lo, hi = 2.0 * g.phi + g.la_lock, 2.0 * g.phi + g.la_max
+        length = check_range("length", length_m, "mm", lo, hi, high_open=True,
+                             scale=1 / MM)
+        return broadcast_inputs(p, length)
+
     def _solve(self, muscle: MuscleGeometry, p: np.ndarray, f: np.ndarray):
+        """Active lengths at which the force equals the loads, by :func:`newton_solve`.
+
+        The force rises with the length from the braid's locking length to the
+        bore closing (where it diverges), with the closed-form slope of
+        :func:`_forces`; the first guess is the rest length.
+        """
         g = _geo(muscle)
         shape = p.shape
         p, f = p.ravel(), f.ravel()
         lo = np.full(p.shape, g.la_lock)
-        # Near the bore closing the force diverges, which slows the bracket down:
-        # start from a 3 % stretch, which holds every load but the largest.
-        mid = np.full(p.shape, min(1.03 * g.la0, g.la_max * (1.0 - 1e-9)))
-        f_mid = _forces(g, p, mid)[0] - f
-        hi = np.where(f_mid >= 0.0, mid, g.la_max * (1.0 - 1e-9))
-        lo = np.where(f_mid >= 0.0, lo, mid)
+        hi = np.full(p.shape, g.la_max * (1.0 - 1e-9))
 
         def fun(x, idx):
-            return _forces(g, p[idx], x)[0] - f[idx]
+            force, _, _, slope = _forces(g, p[idx], x, slope=True)
+            return force - f[idx], slope
 
-        res = bracket_solve(fun, lo, hi, xtol=1e-12, rtol=1e-14)
+        res = newton_solve(fun, lo, hi, np.full(p.shape, g.la0), xtol=1e-15, rtol=1e-14)
         if not np.all(res.converged):
             i = int(np.argmin(res.converged))
             raise ConvergenceError(f"braid-energy model: no equilibrium at {p[i] / KPA:.6g} "

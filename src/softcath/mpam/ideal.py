@@ -76,12 +76,19 @@ class IdealModel(BaseMuscleModel):
     """Schulte / Chou-Hannaford inextensible braid, thin bladder, no end effects."""
 
     name = "ideal"
+    force_marks_slack = True  # the force rises with the length, zero at the free length
 
     def force(self, muscle: MuscleGeometry, pressure_pa, length_m) -> np.ndarray:
         """Axial tension (N) at pressure (Pa) and length (m); negative past the locking angle."""
         p, length = broadcast_inputs(check_pressure(pressure_pa), check_length(muscle, length_m))
         b, k, _ = _coefficients(muscle)
         return ideal_force(b, k, p, length)
+
+    def force_and_slope(self, muscle: MuscleGeometry, pressure_pa, length_m):
+        """:meth:`force` and its slope dF/dL = 6 P L / (4 pi N^2) (N/m)."""
+        p, length = broadcast_inputs(check_pressure(pressure_pa), check_length(muscle, length_m))
+        b, k, _ = _coefficients(muscle)
+        return ideal_force(b, k, p, length), 6.0 * p * length / k
 
     def contraction(self, muscle: MuscleGeometry, pressure_pa, force_n=0.0) -> np.ndarray:
         """l_0 - L (m) with L from the closed-form inverse of the force law."""

@@ -55,7 +55,8 @@ def _make(name: str) -> MuscleModel:
     model = _REGISTRY.factory(name)()
     if not isinstance(model, MuscleModel):
         missing = [m for m in ("name", "contraction", "force", "state", "critical_pressure",
-                               "scalar_contraction", "fast_table") if not hasattr(model, m)]
+                               "force_and_slope", "scalar_contraction", "fast_table")
+                   if not hasattr(model, m)]
         raise TypeError(f"MPAM model {name!r} does not satisfy softcath.mpam.MuscleModel "
                         f"(missing: {', '.join(missing)}; subclass BaseMuscleModel for the "
                         "optional ones)")
