@@ -200,6 +200,10 @@ def test_free_tube_wall_solves_its_inflation_balance():
     c = _free_c(g, p, la, cb)
     assert np.all(c < cb)
     np.testing.assert_allclose(_inflation_pressure(g, la, c), p, rtol=1e-12)
+    # down to a pascal (c near the rounding of its own balance)
+    low = np.array([1.0, 100.0, 1e3, 1e4])
+    c = _free_c(g, low, np.full(4, g.la0), _c_braid(g, np.full(4, g.la0)))
+    np.testing.assert_allclose(_inflation_pressure(g, np.full(4, g.la0), c), low, rtol=1e-6)
 
 
 @pytest.mark.parametrize("law", ["braid-energy", "ideal"])

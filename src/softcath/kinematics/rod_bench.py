@@ -5,6 +5,12 @@
   rounds); ``fk_rod_wrench_ms`` the same with a 0.05 N lateral tip force (four
   load steps); ``fk_rod_uniform_ms`` the exact uniform-strain solve of the
   same triple;
+* ``fk_rod_reference_fresh_ms``, ``fk_rod_physical_reference_fresh_ms`` and
+  ``fk_rod_physical_reference_fresh_p90_ms`` — the same solve on 30 different
+  random triples of the pressure cube, one call each (a quarter with one
+  muscle on): what teleoperation asks, where no two calls share a pressure
+  and nothing the law solved for one triple helps the next; median and 90th
+  percentile;
 * ``fk_rod_table_build_s`` — building the fast table (grid solves and its
   own error check); ``fk_rod_table_points`` its points per axis;
 * ``fk_rod_fast_us`` — one tip from the table in plain floats;
@@ -37,6 +43,22 @@ from ..units import KPA, MM, MS, US
 __all__ = ["run"]
 
 
+def _fresh_ms(design: EndEffectorDesign, count: int = 30, seed: int = 11) -> np.ndarray:
+    """Milliseconds of one reference solve on each of ``count`` different random triples."""
+    from .rod import solve_rod
+
+    rng = np.random.default_rng(seed)
+    triples = rng.uniform(0.0, design.max_pressure, (count, 3))
+    triples[::4, 1:] = 0.0
+    solve_rod(design, triples[0] * 0.5)   # warm up (the law's geometry, lazy imports)
+    out = np.empty(count)
+    for i, triple in enumerate(triples):
+        t0 = time.perf_counter()
+        solve_rod(design, triple)
+        out[i] = (time.perf_counter() - t0) / MS
+    return out
+
+
 def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
         check: int = 2000) -> dict:
     """Measure the figures listed in the module docstring."""
@@ -52,6 +74,8 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
         wrench.append(timeit_us(lambda: solve_rod(design, p, tip_force_n=[0.05, 0.0, 0.0]),
                                 min_time=0.0, repeat=1))
         uni.append(timeit_us(lambda: solve_uniform(design, [p]), min_time=0.0, repeat=3))
+    fresh = _fresh_ms(design)
+    phys_fresh = _fresh_ms(physical)
     t0 = time.perf_counter()
     table = RodTable(design)
     build_s = time.perf_counter() - t0
@@ -85,7 +109,10 @@ def run(design: EndEffectorDesign = PAPER_PROTOTYPE, *, law: str = "ideal",
         "fk_rod_physical_table_build_s": phys_build_s,
         "fk_rod_physical_table_points": phys_table.points,
         "fk_rod_physical_fast_max_error_mm": phys_err / MM,
+        "fk_rod_physical_reference_fresh_ms": float(np.median(phys_fresh)),
+        "fk_rod_physical_reference_fresh_p90_ms": float(np.percentile(phys_fresh, 90)),
         "fk_rod_reference_ms": float(np.median(ref)) * US / MS,
+        "fk_rod_reference_fresh_ms": float(np.median(fresh)),
         "fk_rod_wrench_ms": float(np.median(wrench)) * US / MS,
         "fk_rod_uniform_ms": float(np.median(uni)) * US / MS,
         "fk_rod_table_build_s": build_s,

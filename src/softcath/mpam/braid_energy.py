@@ -181,30 +181,35 @@ def _du_dla(g: _Geo, la, c):
 def _free_c(g: _Geo, p: np.ndarray, la: np.ndarray, c_hi: np.ndarray) -> np.ndarray:
     """c of the free tube at pressure p and length la, below the braid's c_hi.
 
-    The root of ``S'(c) = p la / (c10 la0)`` (:func:`_wall`; ``S'`` rises
-    monotonically) by :func:`newton_solve`. Without pressure
-    the stretched tube deforms homogeneously, r = R / sqrt(lambda_z): c = 0 is
-    the exact root (the two logarithms cancel), taken without iterating; the
-    rod's unpressurised muscles are free tubes at every length it asks for.
+    The root of ``S'(c) = p la / (c10 la0)`` (:func:`_wall`). For c >= 0,
+    ``S''`` falls as c grows (``d ln S''/dc < 0`` there because r_i < r_o),
+    so ``S'`` is rising and concave: Newton's method started at or below the
+    root climbs to it monotonically and never passes it (nor the braid's c_hi
+    above it), so it needs no bracket. The start, the tangent at c = 0,
+    ``c = target / S''(0)`` with ``S''(0) = 2 a0 / (r_i r_o)^2``, lies below the
+    root by that concavity. Without pressure the stretched tube deforms
+    homogeneously, r = R / sqrt(lambda_z): c = 0 is the exact root (the two
+    logarithms cancel), taken without iterating; the rod's unpressurised
+    muscles are free tubes at every length it asks for.
     """
     c = np.zeros(p.shape)
     live = np.flatnonzero(p != 0.0)
     if live.size == 0:
         return c
     target = p[live] * la[live] / (g.c10 * g.la0)
-    lo = np.full(live.shape, -g.ri * g.ri * (1.0 - 1e-9))
-    hi = c_hi[live]
-    # First guess from the slope at c = 0, S''(0) = 2 a0 / (r_i r_o)^2.
-    x0 = target * (g.ri * g.ro) ** 2 / (2.0 * g.a0)
-
-    def fun(x, idx):
+    x = target * (g.ri * g.ro) ** 2 / (2.0 * g.a0)
+    # S' carries the rounding of 2 ln(r_o/r_i) - ln(A/B) (about 1e-16 of it), a
+    # few 1e-23 m^2 in c: the absolute tolerance sits above that.
+    atol = 1e-14 * g.ri * g.ri
+    for _ in range(60):
         _, s_c, s_cc = _wall(g, x)
-        return s_c - target[idx], s_cc
-
-    res = newton_solve(fun, lo, hi, x0, xtol=2e-24, rtol=5e-15)
-    if not np.all(res.converged):  # pragma: no cover - a monotone function in a bracket
+        step = (target - s_c) / s_cc
+        x = x + step
+        if np.all(np.abs(step) <= atol + 1e-14 * np.abs(x)):
+            break
+    else:  # pragma: no cover - monotone Newton on a concave rising function converges
         raise ConvergenceError("braid-energy model: the free tube's wall did not converge")
-    c[live] = res.x
+    c[live] = np.minimum(x, c_hi[live])
     return c
 
 
@@ -223,12 +228,12 @@ def _forces(g: _Geo, p: np.ndarray, la: np.ndarray, slope: bool = False):
     # Braid radius: c_b = lz r_b2 (1 - la^2 / ba^2) - r_o^2, and its first two derivatives.
     cb1 = g.rb2 / g.la0 * (1.0 - 3.0 * (la / g.ba) ** 2)
     c = cb
-    if not np.all(contact):
+    if not contact.all():
         j = ~contact
         c = cb.copy()
         c[j] = _free_c(g, p[j], la[j], cb[j])
-        s, s_c, s_cc = (np.where(contact, v, w) for v, w in zip((s, s_c, s_cc), _wall(g, c),
-                                                                 strict=True))
+        s, s_c, s_cc = s.copy(), s_c.copy(), s_cc.copy()
+        s[j], s_c[j], s_cc[j] = _wall(g, c[j])
     u_la = scale * (2.0 * g.a0 * la / g.la0 - s * ratio * ratio)   # dU/dla at fixed c
     u_c = scale * g.la0 * s_c * ratio                               # dU/dc
     gas = p * (3.0 * la * la - g.ba * g.ba) / g.k
