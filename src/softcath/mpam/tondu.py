@@ -72,7 +72,8 @@ class TonduModel(BaseMuscleModel):
         area, a, b, k = self._coefficients(muscle)
         # The braid cannot be longer than its strands: (1 - k eps) cos(theta_0) <= 1.
         top = 1.0 / math.cos(muscle.braid_angle)
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # A load over a vanishing pressure overflows to inf: the strands' limit below.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             root = np.sqrt((f / (area * p) + b) / a)
         root = np.minimum(root, top)
         eps = (1.0 - root) / k
