@@ -149,7 +149,7 @@ def _energy(g: _Geo, la, c):
     return wall_energy(g.la0, g.ri, g.ro, la / g.la0, c, g.c10, 0.0)
 
 
-def _wall(g: _Geo, c):
+def _wall(g: _Geo, c, log=np.log):
     """``S(c)`` and its first two derivatives, with ``U = pi c10 la0 (S la0 / la + a0 (lz^2 - 3))``.
 
     ``S = 2 a0 + 2 c ln(r_o / r_i) - c ln((r_o^2 + c) / (r_i^2 + c))`` is the
@@ -157,11 +157,13 @@ def _wall(g: _Geo, c):
     neo-Hookean). ``S'' = a0 (A r_i^2 + B r_o^2) / (A B)^2 > 0`` with
     ``A = r_o^2 + c``, ``B = r_i^2 + c``: the inflation pressure rises
     monotonically with ``c``, so the free tube's ``c`` is a unique root.
+    Arrays, or a float with ``log=math.log`` (a few points cost less in plain
+    floats than in numpy's per-call overhead).
     """
     big = g.ro * g.ro + c
     small = g.ri * g.ri + c
     ab = big * small
-    log_ratio = np.log(big / small)
+    log_ratio = log(big / small)
     s = 2.0 * g.a0 + 2.0 * c * g.log_r - c * log_ratio
     s_c = 2.0 * g.log_r - log_ratio + c * g.a0 / ab
     s_cc = g.a0 * (big * g.ri * g.ri + small * g.ro * g.ro) / (ab * ab)
@@ -197,20 +199,29 @@ def _free_c(g: _Geo, p: np.ndarray, la: np.ndarray, c_hi: np.ndarray) -> np.ndar
     if live.size == 0:
         return c
     target = p[live] * la[live] / (g.c10 * g.la0)
+    if live.size <= 4:   # a rod solve's few muscles: the same iteration in plain floats
+        x = np.array([_newton_from_below(g, t, math.log, abs, bool) for t in target.tolist()])
+    else:
+        x = _newton_from_below(g, target, np.log, np.abs, np.all)
+    c[live] = np.minimum(x, c_hi[live])
+    return c
+
+
+def _newton_from_below(g: _Geo, target, log, absolute, every):
+    """The root of ``S'(c) = target`` from the tangent at c = 0 (:func:`_free_c`); the
+    functions are numpy's for arrays, or ``math.log``, ``abs``, ``bool`` for one float."""
     x = target * (g.ri * g.ro) ** 2 / (2.0 * g.a0)
     # S' carries the rounding of 2 ln(r_o/r_i) - ln(A/B) (about 1e-16 of it), a
     # few 1e-23 m^2 in c: the absolute tolerance sits above that.
     atol = 1e-14 * g.ri * g.ri
     for _ in range(60):
-        _, s_c, s_cc = _wall(g, x)
+        _, s_c, s_cc = _wall(g, x, log)
         step = (target - s_c) / s_cc
         x = x + step
-        if np.all(np.abs(step) <= atol + 1e-14 * np.abs(x)):
-            break
-    else:  # pragma: no cover - monotone Newton on a concave rising function converges
-        raise ConvergenceError("braid-energy model: the free tube's wall did not converge")
-    c[live] = np.minimum(x, c_hi[live])
-    return c
+        if every(absolute(step) <= atol + 1e-14 * absolute(x)):
+            return x
+    raise ConvergenceError(  # pragma: no cover - monotone Newton on a concave rising function
+        "braid-energy model: the free tube's wall did not converge")
 
 
 def _forces(g: _Geo, p: np.ndarray, la: np.ndarray, slope: bool = False):
@@ -232,8 +243,7 @@ def _forces(g: _Geo, p: np.ndarray, la: np.ndarray, slope: bool = False):
         j = ~contact
         c = cb.copy()
         c[j] = _free_c(g, p[j], la[j], cb[j])
-        s, s_c, s_cc = s.copy(), s_c.copy(), s_cc.copy()
-        s[j], s_c[j], s_cc[j] = _wall(g, c[j])
+        s, s_c, s_cc = _wall(g, c)
     u_la = scale * (2.0 * g.a0 * la / g.la0 - s * ratio * ratio)   # dU/dla at fixed c
     u_c = scale * g.la0 * s_c * ratio                               # dU/dc
     gas = p * (3.0 * la * la - g.ba * g.ba) / g.k
