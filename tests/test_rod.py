@@ -228,6 +228,23 @@ def test_blocked_tip_force_holds_the_tip_on_the_axis():
     assert 1e-3 / moved == pytest.approx(res.stiffness_n_per_m, rel=0.02)
 
 
+@pytest.mark.parametrize("kpa", [(827, 0, 0), (413, 689.4, 0)])
+def test_blocked_tip_is_on_the_axis_with_passive_muscles_pulling_back(kpa):
+    # The default design's braid-energy law: the passive muscles' bladders pull back
+    # unequally (G and B sit 88.5 and 127.5 deg from R), which turns the blocked rod
+    # out of the free bend's plane; both lateral components must still be held at 0
+    # (before the two-component refinement: 0.16 mm off for R, 1.6 mm for R + G).
+    assert PAPER_PROTOTYPE.muscle.law == "braid-energy"
+    res = blocked_tip_force(PAPER_PROTOTYPE, np.array(kpa) * KPA)
+    assert res.converged
+    assert np.hypot(*res.blocked.catheter_tip_m[:2]) < 1e-6
+    assert res.blocked_force_vector_n[2] == 0.0
+    assert res.blocked_force_n == pytest.approx(np.linalg.norm(res.blocked_force_vector_n))
+    # it still acts against the free bend, within a few degrees of it
+    free = res.free.catheter_tip_m[:2] / np.linalg.norm(res.free.catheter_tip_m[:2])
+    assert -res.blocked_force_vector_n[:2] @ free / res.blocked_force_n > math.cos(math.radians(5))
+
+
 def test_models_share_one_interface():
     for name in ("rod", "paper"):
         model = get_backbone_model(name)

@@ -46,12 +46,20 @@ def blocked_tip_force(design: EndEffectorDesign, pressures_pa, *,
                       tolerance_m: float = 1e-7, stiffness_step_n: float = 2e-3) -> TipForce:
     """The lateral force on the catheter tip that holds it on the un-actuated axis.
 
-    The free pose bends in the plane of the muscles' resultant; the blocking
-    force acts against that direction (by symmetry it stays in that plane: the
-    rod does not twist). Its magnitude is the root of the catheter tip's
-    lateral distance, found by the secant method on a bracket (each step a
-    rod solve with that tip force). The stiffness is the central difference of
-    the tip's lateral position for ``+-stiffness_step_n`` about the free pose.
+    The free pose bends in the plane of the muscles' resultant, and the
+    blocking force acts mostly against that direction: its magnitude along it
+    is first the root of the catheter tip's distance along the free bend,
+    found by the secant method on a bracket (each step a rod solve with that
+    tip force). The pose does not stay in that plane, though, when the passive
+    muscles pull back (the braid-energy law's bladder): they sit 88.5 and
+    127.5 deg either side of R, say, and the nearly straight blocked rod
+    stretches them differently from the bent free one, which turns the bend
+    (by 1.6 mm at the tip for R 413 + G 689.4 kPa). So both lateral components
+    of the force are then refined by Newton's method on both lateral
+    components of the tip, with a forward-difference Jacobian (two rod solves
+    per step), until the tip is within ``tolerance_m`` of the axis. The
+    stiffness is the central difference of the tip's lateral position for
+    ``+-stiffness_step_n`` along the free bend about the free pose.
     """
     p = check_pressures(design, pressures_pa)
     if p.ndim != 1:
@@ -103,10 +111,30 @@ def blocked_tip_force(design: EndEffectorDesign, pressures_pa, *,
             lo, d_lo = f, d
         else:
             hi, d_hi = f, d
-    conv = conv and bool(best.converged) and abs(_lateral(best, direction)) <= tolerance_m
-    return TipForce(pressures_pa=p, free=free, blocked=best, blocked_force_vector_n=push * f,
-                    blocked_force_n=float(f), stiffness_n_per_m=float(stiffness),
-                    converged=conv)
+    force, best = _hold_on_axis(solve, push * f, best, tolerance_m, h)
+    off = float(np.hypot(*np.asarray(best.catheter_tip_m)[:2]))
+    conv = conv and bool(best.converged) and off <= tolerance_m
+    return TipForce(pressures_pa=p, free=free, blocked=best, blocked_force_vector_n=force,
+                    blocked_force_n=float(np.linalg.norm(force)),
+                    stiffness_n_per_m=float(stiffness), converged=conv)
+
+
+def _hold_on_axis(solve, force: np.ndarray, pose: PoseResult, tolerance_m: float,
+                  step_n: float, max_steps: int = 12) -> tuple[np.ndarray, PoseResult]:
+    """Newton's method on the lateral force (x, y) for the catheter tip's (x, y) = 0."""
+    force = force.copy()
+    for _ in range(max_steps):
+        tip = np.asarray(pose.catheter_tip_m)[:2]
+        if np.hypot(*tip) <= tolerance_m:
+            break
+        jac = np.empty((2, 2))
+        for k in range(2):
+            nudged = force.copy()
+            nudged[k] += step_n
+            jac[:, k] = (np.asarray(solve(nudged).catheter_tip_m)[:2] - tip) / step_n
+        force[:2] -= np.linalg.solve(jac, tip)
+        pose = solve(force)
+    return force, pose
 
 
 def tip_stiffness(design: EndEffectorDesign, pressures_pa, **kw) -> float:
