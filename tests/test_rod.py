@@ -360,6 +360,65 @@ def test_model_ik_on_the_rod():
         assert np.hypot(tip[0] - res.reached_m[0], tip[1] - res.reached_m[1]) < 0.1e-3
 
 
+def test_model_ik_on_the_rod_reaches_the_bands_beside_the_rays():
+    # The default design's braid-energy muscles already bend the rod at the lowest
+    # working pressure (137 kPa, abstract): one muscle alone there moves the tip
+    # about 2 mm (its law's onset is near 60 kPa), so a pair's second muscle cannot
+    # make a small sideways move off the first one's ray, and no pair reaches
+    # a band beside every ray or a disc round the rest position (45 % of these
+    # targets were clamped by more than 0.1 mm, up to 2.5 mm). With the third
+    # muscle held at its lowest working pressure every one is reached.
+    from softcath.inverse.solve import get_solver
+
+    design = PAPER_PROTOTYPE
+    solver = get_solver(design, "rod")
+    rng = np.random.default_rng(3)
+    r = np.sqrt(rng.uniform(0.0, 1.0, 600)) * 8e-3     # well inside the 17 mm reach
+    th = rng.uniform(0.0, 2 * math.pi, 600)
+    targets = np.stack([r * np.cos(th), r * np.sin(th)], axis=1)
+    res = solver.solve(targets, "model", predict="model", polish=True)
+    co = np.asarray(res.cocontracted)
+    assert 0.2 < co.mean() < 0.8            # the bands are a large part of this disc
+    assert not np.any(res.clamped)
+    miss = np.linalg.norm(res.predicted_tip_m[:, :2] - targets, axis=1)
+    assert miss.max() < 0.1e-3               # model IK <= 0.1 mm (issue's target)
+    p = res.pressures_pa
+    # every set-point within the design's limits: off, or 137-827 kPa
+    assert np.all((p == 0) | ((p >= design.min_working_pressure - 1e-6)
+                              & (p <= design.max_pressure + 1e-6)))
+    assert np.all(np.count_nonzero(p[co], axis=1) == 3)
+    assert np.all(np.count_nonzero(p[~co], axis=1) <= 2)
+    # the single-target path gives the same answer
+    k = int(np.argmax(co))
+    one = solver.solve(targets[k], "model", predict="model")
+    assert one.cocontracted and not one.clamped
+    assert np.hypot(*(one.predicted_tip_m[:2] - targets[k])) < 0.1e-3
+    # a target beyond the workspace is still moved onto its edge, not co-contracted
+    far = solver.solve(np.array([0.0, 40e-3]), "model", predict="model")
+    assert far.clamped and not far.cocontracted
+
+
+def test_polishing_on_the_rod_never_loses_the_tables_answer():
+    # Polishing continues Newton on the model from the tables' answer. On the rod it
+    # could stop on a worse bound: for a design working from 60 kPa one target of
+    # 4,000 at (-1.42, -1.13) mm ended on the workspace's edge, 15 mm away.
+    from softcath.inverse.forward import KinematicsForward
+    from softcath.inverse.solve import IKSolver
+
+    design = PAPER_PROTOTYPE.replace(min_working_pressure=60e3)
+    solver = IKSolver(design, KinematicsForward(design, model="rod"), use_cache=False)
+    rng = np.random.default_rng(0)
+    r = np.sqrt(rng.uniform(0.0, 1.0, 4000)) * 8e-3
+    th = rng.uniform(0.0, 2 * math.pi, 4000)
+    targets = np.stack([r * np.cos(th), r * np.sin(th)], axis=1)
+    first = solver.solve(targets, "model", predict="model")
+    polished = solver.solve(targets, "model", predict="model", polish=True)
+    before = np.linalg.norm(first.predicted_tip_m[:, :2] - targets, axis=1)
+    after = np.linalg.norm(polished.predicted_tip_m[:, :2] - targets, axis=1)
+    assert np.all(after <= before + 1e-7)     # NEWTON_TOL_M: what polishing aims at
+    assert after.max() < 0.1e-3
+
+
 def test_stick_and_trace_take_the_rod(capsys, tmp_path):
     from softcath.design import save_design
 

@@ -25,7 +25,9 @@ follow from those bounds:
   runs into the minimum working pressure. Turning that muscle off leaves the
   other one alone on its ray; the answer is whichever of the two lands nearer
   the target. (The band is as wide as the deflection at the minimum working
-  pressure, zero when the muscle still elongates there.)
+  pressure, zero when the muscle still elongates there.) Such a target is
+  not beyond reach: :func:`solve_cocontraction` reaches it with all three
+  muscles on (the caller tries it, :class:`softcath.inverse.IKSolver`).
 
 The caller (:class:`softcath.inverse.IKSolver`) picks the muscle pair, and
 tries the neighbouring pair near a sector boundary.
@@ -39,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["NEWTON_TOL_M", "FD_STEP_PA", "MAX_ITER", "ModelProblem", "ModelAnswer",
-           "newton2", "solve_model", "solve_one"]
+           "newton2", "solve_model", "solve_one", "solve_cocontraction"]
 
 #: Newton stops when the projected tip is this close to what it aims at, m.
 NEWTON_TOL_M = 1e-7
@@ -563,3 +565,56 @@ def solve_one(surface, prob: ModelProblem, vx: float, vy: float, sector: int,
             return finish(p, xy[0], xy[1], xy[0], xy[1], err_one >= NEWTON_TOL_M, True)
         return finish(pressures(qi, qj), x, y, x, y, err_two >= NEWTON_TOL_M, True)
     return finish(pressures(qi, qj), x, y, vx, vy, False, False)
+
+
+def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
+                        start_pa: np.ndarray):
+    """Targets inside the workspace that no pair reaches, with all three muscles on.
+
+    A muscle that already bends the backbone at its minimum working pressure
+    leaves a band beside every other muscle's ray (and a disc round the rest
+    position) that no pair covers: the second muscle of a pair cannot pull
+    less than its minimum, and turning it off puts the tip on the ray. The
+    third muscle pulls the other way: held at its minimum working pressure,
+    the pair's two pressures are solved again (:func:`newton2` from
+    ``start_pa`` (M, 2), both within the working range). ``sectors`` (M, S)
+    lists the pairs to try per row in order; a row takes the first that
+    reaches its target within ``NEWTON_TOL_M``.
+
+    Returns pressures (M, 3) Pa, tips (M, 3) m, reached (M,) bool, the sector
+    used (M,) and the forward evaluations (M,).
+    """
+    m = len(v)
+    p_out = np.zeros((m, 3))
+    tips_out = np.zeros((m, 3))
+    reached = np.zeros(m, bool)
+    sector_out = np.asarray(sectors)[:, 0].copy()
+    evals = np.zeros(m, int)
+    for col in range(np.shape(sectors)[1]):
+        rows = np.nonzero(~reached)[0]
+        if rows.size == 0:
+            break
+        pair = prob.pairs[np.asarray(sectors)[rows, col]]
+        third = 3 - pair[:, 0] - pair[:, 1]
+        held = prob.low_pa[third]
+
+        def fun(q, sub, pair=pair, third=third, held=held, rows=rows):
+            p = _pressures(pair[sub], q)
+            p[np.arange(len(q)), third[sub]] = held[sub]
+            tips = prob.tips(p)
+            return tips[:, :2] - v[rows[sub]], tips
+
+        lo = prob.low_pa[pair]
+        hi = np.full((rows.size, 2), prob.high_pa)
+        q, rn, _, iters, tips, _ = newton2(fun, np.clip(start_pa[rows], lo, hi), lo, hi)
+        evals[rows] += 3 * iters
+        ok = rn < NEWTON_TOL_M
+        hit = rows[ok]
+        p = _pressures(pair[ok], q[ok])
+        p[np.arange(hit.size), third[ok]] = held[ok]
+        p_out[hit] = p
+        tips_out[hit] = tips[ok]
+        reached[hit] = True
+        sector_out[hit] = np.asarray(sectors)[hit, col]
+    return p_out, tips_out, reached, sector_out, evals
+

@@ -51,7 +51,7 @@ from .hexagon import (
     decompose_reference,
     sector_of_reference,
 )
-from .model import NEWTON_TOL_M, ModelProblem, solve_model, solve_one
+from .model import NEWTON_TOL_M, ModelProblem, solve_cocontraction, solve_model, solve_one
 from .surrogate import SURFACE_NODES, PairSurface, load_or_build_surface
 from .table import DEFAULT_SAMPLES, TableSet, load_or_build_tables
 
@@ -98,7 +98,12 @@ class IKResult:
             own residual on its tables; NaN for the paper's method).
         predicted_with: ``"model"`` (``solve_pose`` or the forward model given),
             ``"tables"`` (the pair tables, :mod:`softcath.inverse.surrogate`) or
-            ``"none"``.
+            ``"none"``; a co-contracted row's tip is always the forward
+            model's (the pair tables hold two muscles at most).
+        cocontracted: True where the target lay in a band no pair reaches
+            (beside a muscle's ray, or round the rest position) and all three
+            muscles are on: the pair of ``sector`` and the third at its lowest
+            working pressure (:func:`softcath.inverse.model.solve_cocontraction`).
     """
 
     method: str
@@ -112,6 +117,7 @@ class IKResult:
     iterations: np.ndarray | int
     residual_m: np.ndarray | float
     predicted_with: str = "model"
+    cocontracted: np.ndarray | bool = False
 
     @property
     def sector_name(self):
@@ -200,6 +206,8 @@ class IKSolver:
         if single and not polish:
             one = self._paper_one if method == "paper" else self._model_one
             res = one(float(v[0, 0]), float(v[0, 1]), predict == "tables")
+            if method == "model" and res.clamped:
+                res = _squeeze(self._cocontract(v, _unsqueeze(res)))
         else:
             if method == "paper":
                 res = self._paper(v)
@@ -207,6 +215,7 @@ class IKSolver:
                 res = self._model(v, self._on_tables)
                 if polish:
                     res = self._polish(v, res)
+                res = self._cocontract(v, res)
             if single:
                 res = _squeeze(res)
             if predict == "none":
@@ -353,13 +362,30 @@ class IKSolver:
         rows = np.arange(len(v))
         p = first.pressures_pa
         q0 = np.stack([p[rows, pair[:, 0]], p[rows, pair[:, 1]]], axis=1)
-        # Where the table answer was on the boundary, start there on the ray.
-        far = np.asarray(first.clamped, bool)
-        sat0 = np.argmax(q0, axis=1)
         norm = np.linalg.norm(v, axis=1)
         t0 = np.where(norm > 0, np.linalg.norm(first.reached_m, axis=1)
                       / np.where(norm > 0, norm, 1.0), 1.0)
+        # Where the table answer was moved onto the outer boundary (along the line to
+        # the origin, t < 1), start there on the ray. A target moved sideways instead
+        # (between a muscle's ray and its minimum-pressure curve) is not beyond reach:
+        # the ray solve would carry it out to the maximum pressure.
+        far = np.asarray(first.clamped, bool) & (t0 < 1.0) & _along(first.reached_m, v)
+        sat0 = np.argmax(q0, axis=1)
         ans = solve_model(self._on_model, v, sector, q0, far, sat0, t0)
+        # Polishing must not lose what the tables found: where the model's own tip at
+        # the tables' answer is nearer the target, that answer stays (Newton on the
+        # model can stop at a worse bound than the one it started beside).
+        before = self.forward.tips(first.pressures_pa)
+        keep = (np.linalg.norm(before[:, :2] - v, axis=1)
+                < np.linalg.norm(ans.tips_m[:, :2] - v, axis=1) - NEWTON_TOL_M)
+        if np.any(keep):
+            first_reached = np.asarray(first.reached_m, float)
+            ans.pressures_pa[keep] = first.pressures_pa[keep]
+            ans.tips_m[keep] = before[keep]
+            ans.reached_m[keep] = first_reached[keep]
+            ans.clamped[keep] = np.asarray(first.clamped, bool)[keep]
+            ans.converged[keep] = np.asarray(first.converged, bool)[keep]
+            ans.residual_m[keep] = np.linalg.norm(before[keep, :2] - first_reached[keep], axis=1)
         return IKResult("model", v, ans.reached_m, ans.clamped, sector, ans.pressures_pa,
                         ans.tips_m, ans.converged, first.iterations + ans.iterations,
                         ans.residual_m, "model")
@@ -403,6 +429,52 @@ class IKSolver:
                         ans.tips_m, ans.converged, iters, ans.residual_m,
                         "model" if prob is self._on_model else "tables")
 
+    def _cocontract(self, v: np.ndarray, res: IKResult) -> IKResult:
+        """Rows moved sideways (a pair's band, not beyond reach) solved with three muscles.
+
+        A target beyond the workspace was moved along the line to the origin
+        (``reached = t v``, t < 1) and stays so; one moved any other way lies in
+        a band no pair covers and is tried with all three muscles on, on the
+        forward model (its own sector first, then the two others).
+        """
+        n = len(v)
+        flags = np.zeros(n, bool)
+        reached = np.asarray(res.reached_m, float)
+        norm = np.linalg.norm(v, axis=1)
+        t = np.linalg.norm(reached, axis=1) / np.where(norm > 0, norm, 1.0)
+        band = np.asarray(res.clamped, bool) & ~(_along(reached, v) & (t < 1.0)) & (norm > 0)
+        if not np.any(band):
+            return dataclasses.replace(res, cocontracted=flags)
+        idx = np.nonzero(band)[0]
+        sector = np.asarray(res.sector).copy()
+        order = np.stack([sector[idx], (sector[idx] + 1) % 3, (sector[idx] + 2) % 3], axis=1)
+        pair = self._pair_idx[sector[idx]]
+        rows = np.arange(idx.size)
+        start = np.stack([res.pressures_pa[idx, pair[:, 0]], res.pressures_pa[idx, pair[:, 1]]],
+                         axis=1)
+        p, tips, ok, used, evals = solve_cocontraction(self._on_model, v[idx], order, start)
+        hit = idx[ok]
+        flags[hit] = True
+        pressures = res.pressures_pa.copy()
+        pressures[hit] = p[ok]
+        reached = reached.copy()
+        reached[hit] = v[hit]
+        clamped = np.asarray(res.clamped, bool).copy()
+        clamped[hit] = False
+        sector[hit] = used[ok]
+        converged = np.asarray(res.converged, bool).copy()
+        converged[hit] = True
+        iterations = np.asarray(res.iterations).copy()
+        iterations[idx] += evals[rows]
+        predicted = res.predicted_tip_m
+        residual = np.asarray(res.residual_m, float).copy()
+        if predicted is not None:
+            predicted = np.array(predicted, float)
+            predicted[hit] = tips[ok]
+        residual[hit] = np.linalg.norm(tips[ok, :2] - v[hit], axis=1)
+        return IKResult(res.method, res.target_m, reached, clamped, sector, pressures, predicted,
+                        converged, iterations, residual, res.predicted_with, flags)
+
     def _model_pair(self, prob, v, sector, dec, p0, far_ok: bool = True):
         pair = self._pair_idx[sector]
         rows = np.arange(len(v))
@@ -415,6 +487,13 @@ class IKSolver:
         t0 = 1.0 / np.maximum(dec.scale, 1.0)
         ans = solve_model(prob, v, sector, q0, far, sat0, t0)
         return ans, ans.iterations.copy()
+
+
+def _along(reached: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rows where ``reached`` (N, 2) lies on the line through the origin and ``v``."""
+    r = np.asarray(reached, float)
+    cross = r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0]
+    return np.abs(cross) <= 1e-9 * np.maximum(np.sum(v * v, axis=1), 1e-24)
 
 
 def _subset(dec: Decomposition, idx: np.ndarray) -> Decomposition:
@@ -433,7 +512,20 @@ def _squeeze(res: IKResult) -> IKResult:
                     int(first(res.sector)), res.pressures_pa[0],
                     None if res.predicted_tip_m is None else res.predicted_tip_m[0],
                     bool(first(res.converged)), int(first(res.iterations)),
-                    float(first(res.residual_m)), res.predicted_with)
+                    float(first(res.residual_m)), res.predicted_with,
+                    bool(first(res.cocontracted)))
+
+
+def _unsqueeze(res: IKResult) -> IKResult:
+    """A one-target result as a batch of one (the inverse of :func:`_squeeze`)."""
+    def one(x, dtype=None):
+        return None if x is None else np.asarray(x, dtype=dtype)[None, ...]
+
+    return IKResult(res.method, one(res.target_m, float), one(res.reached_m, float),
+                    one(res.clamped, bool), one(res.sector, int), one(res.pressures_pa, float),
+                    one(res.predicted_tip_m, float), one(res.converged, bool),
+                    one(res.iterations, int), one(res.residual_m, float), res.predicted_with,
+                    one(res.cocontracted, bool))
 
 
 _SOLVERS: dict[str, IKSolver] = {}
