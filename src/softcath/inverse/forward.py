@@ -109,6 +109,13 @@ class KinematicsForward:
     def tips(self, pressures_pa: np.ndarray) -> np.ndarray:
         return self._tips_converged(np.asarray(pressures_pa, dtype=float).reshape(-1, 3))[0]
 
+    def tip_one(self, pressures_pa) -> tuple[float, float, float]:
+        """One tip (m) for one triple within the design's limits, in plain floats where the
+        model has them (the rod's table; a one-row call of the paper model otherwise)."""
+        if self.model == "rod":
+            return self._table().tip([float(c) for c in pressures_pa])
+        return tuple(float(c) for c in self.tips(np.asarray(pressures_pa, float))[0])
+
     def tips_converged(self, pressures_pa: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Tips (N, 3) and ``PoseResult.converged`` (N,)."""
         return self._tips_converged(np.asarray(pressures_pa, dtype=float).reshape(-1, 3))

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["NEWTON_TOL_M", "FD_STEP_PA", "MAX_ITER", "ModelProblem", "ModelAnswer",
-           "newton2", "solve_model", "solve_one", "solve_cocontraction"]
+           "newton2", "solve_model", "solve_one", "solve_cocontraction", "cocontract_one"]
 
 #: Newton stops when the projected tip is this close to what it aims at, m.
 NEWTON_TOL_M = 1e-7
@@ -576,10 +576,12 @@ def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
     position) that no pair covers: the second muscle of a pair cannot pull
     less than its minimum, and turning it off puts the tip on the ray. The
     third muscle pulls the other way: held at its minimum working pressure,
-    the pair's two pressures are solved again (:func:`newton2` from
-    ``start_pa`` (M, 2), both within the working range). ``sectors`` (M, S)
-    lists the pairs to try per row in order; a row takes the first that
-    reaches its target within ``NEWTON_TOL_M``.
+    the pair's two pressures are solved again (:func:`newton2` from the
+    pair's pressures in ``start_pa`` (M, 3), both within the working range,
+    then from the middle of the range: a muscle can be slack a little above
+    its lowest working pressure, where Newton's Jacobian has a zero column).
+    ``sectors`` (M, S) lists the pairs to try per row in order; a row takes
+    the first that reaches its target within ``NEWTON_TOL_M``.
 
     Returns pressures (M, 3) Pa, tips (M, 3) m, reached (M,) bool, the sector
     used (M,) and the forward evaluations (M,).
@@ -590,7 +592,8 @@ def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
     reached = np.zeros(m, bool)
     sector_out = np.asarray(sectors)[:, 0].copy()
     evals = np.zeros(m, int)
-    for col in range(np.shape(sectors)[1]):
+    attempts = [(col, mid) for col in range(np.shape(sectors)[1]) for mid in (False, True)]
+    for col, mid in attempts:
         rows = np.nonzero(~reached)[0]
         if rows.size == 0:
             break
@@ -606,15 +609,62 @@ def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
 
         lo = prob.low_pa[pair]
         hi = np.full((rows.size, 2), prob.high_pa)
-        q, rn, _, iters, tips, _ = newton2(fun, np.clip(start_pa[rows], lo, hi), lo, hi)
+        r = np.arange(rows.size)
+        q0 = np.stack([start_pa[rows, pair[:, 0]], start_pa[rows, pair[:, 1]]], axis=1)
+        if mid:
+            q0 = 0.5 * (lo + hi)
+        q, rn, _, iters, tips, _ = newton2(fun, np.clip(q0, lo, hi), lo, hi)
         evals[rows] += 3 * iters
         ok = rn < NEWTON_TOL_M
         hit = rows[ok]
         p = _pressures(pair[ok], q[ok])
-        p[np.arange(hit.size), third[ok]] = held[ok]
+        p[r[:hit.size], third[ok]] = held[ok]
         p_out[hit] = p
         tips_out[hit] = tips[ok]
         reached[hit] = True
         sector_out[hit] = np.asarray(sectors)[hit, col]
     return p_out, tips_out, reached, sector_out, evals
+
+
+def cocontract_one(tip_one, prob: ModelProblem, vx: float, vy: float, sectors, start_pa):
+    """:func:`solve_cocontraction` for one target in plain floats.
+
+    ``tip_one(p) -> (x, y, z)`` is the forward model's tip for one triple (the
+    rod's table in plain floats); the Jacobian is a forward difference of it;
+    the same starts. Returns (pressures (3,) list, tip (3,), sector, evaluations), or None when
+    no pair reaches the target.
+    """
+    hi = float(prob.high_pa)
+    evals = 0
+    for sector in (int(k) for k in sectors):
+        i, j = (int(k) for k in prob.pairs[sector])
+        k = 3 - i - j
+        held = float(prob.low_pa[k])
+        lo_i, lo_j = float(prob.low_pa[i]), float(prob.low_pa[j])
+
+        def tip(qi, qj, i=i, j=j, k=k, held=held):
+            p = [0.0, 0.0, 0.0]
+            p[i], p[j], p[k] = qi, qj, held
+            return tip_one(p)
+
+        def fun(qi, qj, tip=tip):
+            nonlocal evals
+            evals += 3
+            x, y, _ = tip(qi, qj)
+            hi_ = -FD_STEP_PA if qi + FD_STEP_PA > hi else FD_STEP_PA
+            hj_ = -FD_STEP_PA if qj + FD_STEP_PA > hi else FD_STEP_PA
+            xi, yi, _ = tip(qi + hi_, qj)
+            xj, yj, _ = tip(qi, qj + hj_)
+            return (x - vx, y - vy, (xi - x) / hi_, (xj - x) / hj_, (yi - y) / hi_,
+                    (yj - y) / hj_)
+
+        starts = ((min(max(float(start_pa[i]), lo_i), hi), min(max(float(start_pa[j]), lo_j), hi)),
+                  (0.5 * (lo_i + hi), 0.5 * (lo_j + hi)))
+        for q0i, q0j in starts:
+            qi, qj, _, conv, _, _ = _gn2(fun, q0i, q0j, lo_i, lo_j, hi, hi)
+            if conv:
+                p = [0.0, 0.0, 0.0]
+                p[i], p[j], p[k] = qi, qj, held
+                return p, tuple(tip(qi, qj)), sector, evals
+    return None
 

@@ -51,7 +51,14 @@ from .hexagon import (
     decompose_reference,
     sector_of_reference,
 )
-from .model import NEWTON_TOL_M, ModelProblem, solve_cocontraction, solve_model, solve_one
+from .model import (
+    NEWTON_TOL_M,
+    ModelProblem,
+    cocontract_one,
+    solve_cocontraction,
+    solve_model,
+    solve_one,
+)
 from .surrogate import SURFACE_NODES, PairSurface, load_or_build_surface
 from .table import DEFAULT_SAMPLES, TableSet, load_or_build_tables
 
@@ -179,6 +186,9 @@ class IKSolver:
                                        self.workspace.units, self._pair_idx)
         self._on_model = ModelProblem(self.forward.tips, self._lo, self._hi,
                                       self.workspace.units, self._pair_idx)
+        one = getattr(self.forward, "tip_one", None)
+        self._tip_one = one if one is not None else (
+            lambda p: tuple(float(c) for c in self.forward.tips(np.asarray(p).reshape(1, 3))[0]))
         # Plain-float copies for the one-target paths.
         self._mat = [tuple(float(c) for c in m.ravel()) for m in self.workspace._matrix]
         self._reach = [tuple(float(c) for c in r) for r in self.workspace._reach_pairs]
@@ -207,15 +217,18 @@ class IKSolver:
             one = self._paper_one if method == "paper" else self._model_one
             res = one(float(v[0, 0]), float(v[0, 1]), predict == "tables")
             if method == "model" and res.clamped:
-                res = _squeeze(self._cocontract(v, _unsqueeze(res)))
+                res = self._cocontract_one(res, predict != "none")
         else:
             if method == "paper":
                 res = self._paper(v)
             else:
                 res = self._model(v, self._on_tables)
+                start = res.pressures_pa
                 if polish:
                     res = self._polish(v, res)
-                res = self._cocontract(v, res)
+                # From the tables' pair answer either way: polishing may end a band
+                # target on a ray, where a muscle off gives Newton no slope to climb.
+                res = self._cocontract(v, res, start)
             if single:
                 res = _squeeze(res)
             if predict == "none":
@@ -429,13 +442,14 @@ class IKSolver:
                         ans.tips_m, ans.converged, iters, ans.residual_m,
                         "model" if prob is self._on_model else "tables")
 
-    def _cocontract(self, v: np.ndarray, res: IKResult) -> IKResult:
+    def _cocontract(self, v: np.ndarray, res: IKResult, start_pa: np.ndarray) -> IKResult:
         """Rows moved sideways (a pair's band, not beyond reach) solved with three muscles.
 
         A target beyond the workspace was moved along the line to the origin
         (``reached = t v``, t < 1) and stays so; one moved any other way lies in
         a band no pair covers and is tried with all three muscles on, on the
-        forward model (its own sector first, then the two others).
+        forward model (its own sector first, then the two others), each from the
+        pair's pressures in ``start_pa`` (N, 3).
         """
         n = len(v)
         flags = np.zeros(n, bool)
@@ -447,12 +461,10 @@ class IKSolver:
             return dataclasses.replace(res, cocontracted=flags)
         idx = np.nonzero(band)[0]
         sector = np.asarray(res.sector).copy()
-        order = np.stack([sector[idx], (sector[idx] + 1) % 3, (sector[idx] + 2) % 3], axis=1)
-        pair = self._pair_idx[sector[idx]]
+        order = self._cocontraction_order(v[idx], sector[idx])
         rows = np.arange(idx.size)
-        start = np.stack([res.pressures_pa[idx, pair[:, 0]], res.pressures_pa[idx, pair[:, 1]]],
-                         axis=1)
-        p, tips, ok, used, evals = solve_cocontraction(self._on_model, v[idx], order, start)
+        p, tips, ok, used, evals = solve_cocontraction(self._on_model, v[idx], order,
+                                                       start_pa[idx])
         hit = idx[ok]
         flags[hit] = True
         pressures = res.pressures_pa.copy()
@@ -474,6 +486,36 @@ class IKSolver:
         residual[hit] = np.linalg.norm(tips[ok, :2] - v[hit], axis=1)
         return IKResult(res.method, res.target_m, reached, clamped, sector, pressures, predicted,
                         converged, iterations, residual, res.predicted_with, flags)
+
+    def _cocontraction_order(self, v: np.ndarray, sector: np.ndarray) -> np.ndarray:
+        """The pairs to try with the third muscle on, (M, 3): the target's own pair (it
+        reaches most band targets), then the one across the nearer ray, then the last."""
+        pair = self._pair_idx[sector]
+        ang = np.arctan2(v[:, 1], v[:, 0])
+        alpha = self.workspace.directions_rad
+        d_i = np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 0]]))))
+        d_j = np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 1]]))))
+        across = np.where(d_i < d_j, (sector + 2) % 3, (sector + 1) % 3)
+        return np.stack([sector, across, 3 - across - sector], axis=1)
+
+    def _cocontract_one(self, res: IKResult, want_tip: bool) -> IKResult:
+        """One target's :meth:`_cocontract`, in plain floats on the forward model's tip."""
+        x, y = (float(c) for c in res.target_m)
+        norm = math.hypot(x, y)
+        rx, ry = (float(c) for c in res.reached_m)
+        along = abs(rx * y - ry * x) <= 1e-9 * norm * norm
+        if norm == 0.0 or (math.hypot(rx, ry) < norm and along):
+            return res   # beyond the workspace: moved along the line to the origin
+        order = self._cocontraction_order(np.array([[x, y]]), np.array([int(res.sector)]))[0]
+        found = cocontract_one(self._tip_one, self._on_model, x, y, order, res.pressures_pa)
+        if found is None:
+            return res
+        p, tip, sector, evals = found
+        target = np.array([x, y])
+        return IKResult("model", target, target.copy(), False, sector, np.array(p),
+                        np.array(tip) if want_tip else None, True, int(res.iterations) + evals,
+                        math.hypot(tip[0] - x, tip[1] - y), "model" if want_tip else "none",
+                        True)
 
     def _model_pair(self, prob, v, sector, dec, p0, far_ok: bool = True):
         pair = self._pair_idx[sector]
@@ -514,18 +556,6 @@ def _squeeze(res: IKResult) -> IKResult:
                     bool(first(res.converged)), int(first(res.iterations)),
                     float(first(res.residual_m)), res.predicted_with,
                     bool(first(res.cocontracted)))
-
-
-def _unsqueeze(res: IKResult) -> IKResult:
-    """A one-target result as a batch of one (the inverse of :func:`_squeeze`)."""
-    def one(x, dtype=None):
-        return None if x is None else np.asarray(x, dtype=dtype)[None, ...]
-
-    return IKResult(res.method, one(res.target_m, float), one(res.reached_m, float),
-                    one(res.clamped, bool), one(res.sector, int), one(res.pressures_pa, float),
-                    one(res.predicted_tip_m, float), one(res.converged, bool),
-                    one(res.iterations, int), one(res.residual_m, float), res.predicted_with,
-                    one(res.cocontracted, bool))
 
 
 _SOLVERS: dict[str, IKSolver] = {}
