@@ -6,8 +6,9 @@ Run from the project folder::
 
 The designs are a Latin-hypercube sample of muscle length, braid angle,
 offset and segments (every design has its own muscle, the expensive case:
-nothing is shared between designs). The figures go to docs/performance.md
-("Calibration, sweeps and the report") with the machine and the date.
+nothing is shared between designs), on the paper's scheme
+(``backbone="paper"``). The figures go to docs/performance.md ("Calibration,
+sweeps and the report") with the machine and the date.
 """
 
 from __future__ import annotations
@@ -32,7 +33,8 @@ def run(designs: int = 1000, pressures: int = 100, workers: int | None = None,
     workers = workers or os.cpu_count() or 1
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0, c0 = time.perf_counter(), time.process_time()
-    res = run_sweep(space, pressures=pressures, workers=workers, model=model)
+    res = run_sweep(space, pressures=pressures, workers=workers, model=model,
+                    backbone="paper")
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)  # the pool's workers, reaped
     cpu = (time.process_time() - c0) + (after.ru_utime - before.ru_utime) + (
@@ -40,7 +42,8 @@ def run(designs: int = 1000, pressures: int = 100, workers: int | None = None,
     # One design on one core, in this process, for the per-design cost.
     t1 = time.perf_counter()
     run_sweep(build_designs(PAPER_PROTOTYPE, [], [parse_random(s) for s in RANGES],
-                            samples=20, seed=2), pressures=pressures, workers=1, model=model)
+                            samples=20, seed=2), pressures=pressures, workers=1, model=model,
+              backbone="paper")
     per_design = (time.perf_counter() - t1) / 20
     return {
         "sweep_designs": designs,

@@ -117,7 +117,7 @@ def test_vectorised_figures_equal_reference(model):
     space = small_space()
     p = np.linspace(0.0, PAPER_PROTOTYPE.max_pressure, 25)
     for d in (space.designs[0], space.designs[-1]):
-        fast = evaluate_design(d, p, model)
+        fast = evaluate_design(d, p, model, backbone="paper")
         ref = evaluate_design_reference(d, p, model)
         assert fast["error"] == ""
         for k in FIGURES:
@@ -148,7 +148,7 @@ def test_figures_follow_the_design():
     # section 4) and so a smaller workspace, but a larger blocked tip force F_b a / L.
     space = build_designs(PAPER_PROTOTYPE, [parse_grid("muscle_offset_mm=3,6")])
     model = LinearMuscle()
-    res = run_sweep(space, pressures=20, model=model, workers=1)
+    res = run_sweep(space, pressures=20, model=model, workers=1, backbone="paper")
     t = res.table
     assert res.model == "linear-double"
     assert t["max_deflection_mm"][0] > t["max_deflection_mm"][1]
@@ -166,8 +166,9 @@ def test_figures_follow_the_design():
 
 def test_local_pool_equals_in_process():
     space = small_space()
-    one = run_sweep(space, pressures=15, model=MODEL, workers=1)
-    two = run_sweep(space, pressures=15, model=MODEL, workers=2, chunk_size=2)
+    one = run_sweep(space, pressures=15, model=MODEL, workers=1, backbone="paper")
+    two = run_sweep(space, pressures=15, model=MODEL, workers=2, chunk_size=2,
+                    backbone="paper")
     assert two.workers == 2 and two.chunks == 3
     for k in FIGURES:
         np.testing.assert_allclose(two.table[k], one.table[k], rtol=SAME, atol=0)
@@ -176,14 +177,15 @@ def test_local_pool_equals_in_process():
 def test_dask_cluster_equals_local():
     distributed = pytest.importorskip("dask.distributed")
     space = small_space()
-    local = run_sweep(space, pressures=15, model=MODEL, workers=1, curves=True)
+    local = run_sweep(space, pressures=15, model=MODEL, workers=1, curves=True,
+                      backbone="paper")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   protocol="tcp", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
         dist = run_sweep(space, pressures=15, model=MODEL, scheduler=address, curves=True,
-                         chunk_size=2)
+                         chunk_size=2, backbone="paper")
     assert dist.runner == f"dask {address}" and dist.workers == 2 and dist.chunks == 3
     for k in ("converged", "design_id", *space.names):
         np.testing.assert_array_equal(dist.table[k], local.table[k])
@@ -199,10 +201,10 @@ def test_unreachable_scheduler_and_bad_address():
 
     space = build_designs(PAPER_PROTOTYPE)
     with pytest.raises(InputError, match="tcp://HOST:PORT"):
-        run_sweep(space, pressures=5, model=MODEL, scheduler="localhost:1")
+        run_sweep(space, pressures=5, model=MODEL, scheduler="localhost:1", backbone="paper")
     with pytest.raises(BackendError, match="cannot reach the Dask scheduler"):
         run_sweep(space, pressures=5, model=MODEL, scheduler="tcp://127.0.0.1:9",
-                  connect_timeout_s=1.0)
+                  connect_timeout_s=1.0, backbone="paper")
 
 
 def test_progress_bar_lines():
@@ -223,7 +225,8 @@ def test_progress_bar_lines():
 def test_files_round_trip(tmp_path, suffix):
     if suffix == ".parquet":
         pytest.importorskip("pyarrow")
-    res = run_sweep(small_space(), pressures=10, model=MODEL, workers=1, curves=True)
+    res = run_sweep(small_space(), pressures=10, model=MODEL, workers=1, curves=True,
+                    backbone="paper")
     path = tmp_path / f"s{suffix}"
     files = write_sweep(res, path)
     table, meta = read_sweep(path)
@@ -243,18 +246,21 @@ def test_files_round_trip(tmp_path, suffix):
 
 
 def test_bad_outputs_and_pressures(tmp_path):
-    res = run_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=1)
+    res = run_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=1,
+                    backbone="paper")
     with pytest.raises(InputError, match="unknown format '.xlsx'"):
         write_sweep(res, tmp_path / "s.xlsx")
     with pytest.raises(InputError, match="does not exist"):
         write_sweep(res, tmp_path / "none" / "s.sqlite")
     with pytest.raises(InputError, match="pressures = 1 is out of range"):
-        run_sweep(build_designs(PAPER_PROTOTYPE), pressures=1, model=MODEL, workers=1)
+        run_sweep(build_designs(PAPER_PROTOTYPE), pressures=1, model=MODEL, workers=1,
+                  backbone="paper")
     with pytest.raises(InputError, match="workers"):
-        run_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=0)
+        run_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=0,
+                  backbone="paper")
     with pytest.raises(InputError, match=r"\[0, 827\] kPa"):
         run_sweep(build_designs(PAPER_PROTOTYPE), pressures=np.array([0.0, 900e3]),
-                  model=MODEL, workers=1)
+                  model=MODEL, workers=1, backbone="paper")
 
 
 # --------------------------------------------------------------------------- command
@@ -352,8 +358,12 @@ def test_sweep_takes_the_rod_on_a_tiny_grid(tmp_path, capsys):
     # a larger offset: a larger moment for the same muscle, a longer reach
     assert res.table["max_radial_mm"][1] > res.table["max_radial_mm"][0]
     # the rod and the paper's scheme are different models of the same design
-    paper = run_sweep(space, pressures=4, workers=1, model="ideal")
+    paper = run_sweep(space, pressures=4, workers=1, model="ideal", backbone="paper")
     assert paper.backbone == "paper"
+    # the library's default is the command line's (--model rod)
+    default = run_sweep(space, pressures=4, workers=1)
+    assert default.backbone == "rod"
+    assert np.array_equal(default.table["max_radial_mm"], res.table["max_radial_mm"])
     assert not np.allclose(paper.table["max_radial_mm"], res.table["max_radial_mm"])
     # the command: --model rod, --mpam-model for the law
     path = tmp_path / "d.toml"

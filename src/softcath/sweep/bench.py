@@ -2,7 +2,8 @@
 
 Figures, measured in one run, in this process on one core:
 
-* ``sweep_ms_per_design``: one design x 100 pressures (the equilibrium curve,
+* ``sweep_ms_per_design``: one design x 100 pressures on the paper's scheme
+  (``backbone="paper"``; the equilibrium curve,
   the hexagon and the blocked force), averaged over a Latin hypercube of
   :data:`RANGES` in which every design has its own muscle (nothing shared);
 * ``sweep_cpu_ms_per_design``: the CPU time of the same (steadier than the
@@ -44,9 +45,12 @@ def run(designs: int = 30, pressures: int = 100, model: str | None = None) -> di
         return build_designs(PAPER_PROTOTYPE, [], [parse_random(s) for s in RANGES],
                              samples=n, seed=seed)
 
-    run_sweep(space(2, 0), pressures=pressures, workers=1, model=model)  # warm up the model
+    # The paper's scheme: the backbone these figures have been measured on.
+    run_sweep(space(2, 0), pressures=pressures, workers=1, model=model,
+              backbone="paper")  # warm up the model
     t0, c0 = time.perf_counter(), time.process_time()
-    res = run_sweep(space(designs, 2), pressures=pressures, workers=1, model=model)
+    res = run_sweep(space(designs, 2), pressures=pressures, workers=1, model=model,
+                    backbone="paper")
     per = (time.perf_counter() - t0) / designs
     cpu = (time.process_time() - c0) / designs
     cores = os.cpu_count() or 1

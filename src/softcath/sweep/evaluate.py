@@ -196,7 +196,7 @@ def _evaluate_backbone(design: EndEffectorDesign, p: np.ndarray, law: str, backb
 
 
 def evaluate_design(design: EndEffectorDesign, pressures_pa, model, *,
-                    curves: bool = False, backbone: str = "paper") -> dict:
+                    curves: bool = False, backbone: str | None = None) -> dict:
     """The figures of :data:`FIGURES` for one design (a dict of floats, ``converged``, ``error``).
 
     ``pressures_pa``: the grid (N,) in [0, design.max_pressure]; its largest
@@ -204,11 +204,14 @@ def evaluate_design(design: EndEffectorDesign, pressures_pa, model, *,
     contraction that leaves no muscle) gets NaN figures and the reason in
     ``error``; a design without a hexagon (no deflection at p_max, or muscles
     that do not surround the axis) NaN workspace figures. ``backbone``: the
-    backbone model (``"paper"``, ``"rod"``, ...; module doc); with one other
-    than the paper's, ``model`` is the name of the MPAM law.
+    backbone model (``"paper"``, ``"rod"``, ...; module doc; default
+    :data:`softcath.kinematics.models.DEFAULT_BACKBONE`); with one other than
+    the paper's, ``model`` is the name of the MPAM law.
     """
     from ..kinematics import single_muscle_curve
+    from ..kinematics.models import DEFAULT_BACKBONE
 
+    backbone = DEFAULT_BACKBONE if backbone is None else backbone
     p = np.asarray(pressures_pa, dtype=float)
     if backbone != "paper":
         return _evaluate_backbone(design, p, model, backbone, curves)
@@ -280,7 +283,7 @@ def evaluate_design_reference(design: EndEffectorDesign, pressures_pa, model) ->
 
 
 def evaluate_chunk(designs, pressures_pa, model, curves: bool = False,
-                   backbone: str = "paper") -> dict:
+                   backbone: str | None = None) -> dict:
     """:func:`evaluate_design` for a list of designs; arrays in the order given.
 
     This is the unit of work of a sweep, locally and on a Dask cluster alike.

@@ -165,9 +165,10 @@ def _common_pressures(space: DesignSpace, pressures: int | np.ndarray) -> np.nda
     return grid
 
 
-def _backbone_name(backbone: str, model) -> str:
-    from ..kinematics.models import backbone_model_names
+def _backbone_name(backbone: str | None, model) -> str:
+    from ..kinematics.models import DEFAULT_BACKBONE, backbone_model_names
 
+    backbone = DEFAULT_BACKBONE if backbone is None else backbone
     check_choice("model", backbone, backbone_model_names())
     if backbone != "paper" and not isinstance(model, str):
         raise InputError(f"the {backbone} model takes its MPAM law by name (--mpam-model), "
@@ -192,13 +193,14 @@ def run_sweep(space: DesignSpace, *, pressures: int | np.ndarray = 100, model=No
               workers: int | None = None, scheduler: str | None = None,
               progress: ProgressBar | None = None, curves: bool = False,
               chunk_size: int | None = None, connect_timeout_s: float = 10.0,
-              backbone: str = "paper") -> SweepResult:
+              backbone: str | None = None) -> SweepResult:
     """Evaluate every design of ``space`` at ``pressures`` (a count from 0 to max, or Pa).
 
     ``model``: the MPAM model (a name, or for the paper's scheme a model
     object; default the design's law). ``backbone``: the backbone model
     (``"paper"``: the section 4 scheme; ``"rod"``: the Cosserat rod;
-    :mod:`softcath.sweep.evaluate` says what each computes).
+    :mod:`softcath.sweep.evaluate` says what each computes; default
+    :data:`softcath.kinematics.models.DEFAULT_BACKBONE`, as on the command line).
 
     ``workers``: local processes (default: the machine's cores; 1 runs in this
     process). ``scheduler``: a Dask scheduler address (``tcp://host:port``) or
