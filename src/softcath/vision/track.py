@@ -10,10 +10,16 @@ end-effector") in one camera's frames:
   (the last position plus the last motion), a few times the mark's radius.
 
 Either way the mark's outline is measured to sub-pixel on ``rays``
-radial profiles (bilinear samples of the smoothed redness, the crossing of
-the level halfway between the mark's inside and its surroundings), and only
-where the outside is dark background: where the tube passes in front of the
-ball the outline is the tube's, not the ball's. The outline's pixels become
+radial profiles (bilinear samples of the smoothed redness), and only where
+the outside is dark background: where the tube passes in front of the ball
+the outline is the tube's, not the ball's. On each profile the outline is
+where a model of a blurred edge fits (:func:`fit_edges`): a step from the
+background up to the ball whose inside may slope, because a shaded ball is
+not equally bright up to its rim. (The crossing of the level halfway between
+the ball a few pixels inside and the background, which this replaces, put the
+outline of a ball lit from one side outward on its lit side, where the rim is
+brighter than its inside: about 0.1 px, a constant 0.03 mm in the endoscope's
+front view under the synthetic lamp.) The outline's pixels become
 rays; the rays that graze a ball of radius rho at distance D form a right
 circular cone of half-angle beta = asin(rho / D) around the direction of its
 centre c, so ``d_k . c = cos(beta)`` for every outline ray ``d_k`` - linear in
@@ -41,13 +47,14 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy.special import ndtr
 
 from ..errors import InputError
 from ..units import MM
 from .camera import Camera, StereoRig
 
 __all__ = ["TrackerSettings", "MarkerObservation", "TipTracker", "front_view_tip",
-           "ray_at_height", "stereo_tip"]
+           "ray_at_height", "stereo_tip", "fit_edges"]
 
 
 @dataclass(frozen=True)
@@ -225,11 +232,12 @@ class TipTracker:
         dark_below = 0.5 * (float(np.median(value[labels == k]))
                             + float(np.median(value[labels == 0])))
         # two passes: from the visible region's centroid (off the centre where the tube
-        # hides part of the ball), then from the centre the first fit found
+        # hides part of the ball), then from the centre the first fit found; the first
+        # only places the second, whose outline is fitted to sub-pixel
         fit = None
         center, r_guess, reach = c0, r0, max(4.0, 0.4 * r0)
-        for _ in range(2):
-            edge = self._outline(redf, value, dark_below, center, r_guess, reach)
+        for final in (False, True):
+            edge = self._outline(redf, value, dark_below, center, r_guess, reach, final)
             if len(edge) < s.min_outline_share * s.rays:
                 return None
             fit = self._cone(edge + np.array([u0, v0], float))
@@ -245,8 +253,11 @@ class TipTracker:
         return MarkerObservation(uv, c, beta, rng, r0, area, len(edge), fit_px, mode)
 
     def _outline(self, redf, value, dark_below: float, center, r_guess: float,
-                 reach: float) -> np.ndarray:
-        """Sub-pixel outline points (crop pixels) on radial profiles, against dark only."""
+                 reach: float, fit_edge: bool = True) -> np.ndarray:
+        """Sub-pixel outline points (crop pixels) on radial profiles, against dark only.
+
+        Each profile's half-level crossing; with ``fit_edge``, refined by :func:`fit_edges`.
+        """
         steps = np.arange(-reach, reach + 0.01, 0.25) + r_guess
         pts = center[None, None, :] + steps[None, :, None] * self._dirs[:, None, :]
         prof = cv2.remap(redf, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
@@ -263,6 +274,11 @@ class TipTracker:
         a, b = prof[rows, j], prof[rows, j + 1]
         frac = (a - level[rows]) / np.maximum(a - b, 1e-6)
         radius = steps[j] + frac * (steps[1] - steps[0])
+        if fit_edge:
+            # the crossing only starts the edge fit: its level is the ball's a few pixels
+            # inside, not at the rim, which is brighter on the side a lamp lights
+            radius, ok = fit_edges(prof[rows], steps, radius)
+            rows, radius = rows[ok], radius[ok]
         edge = center[None, :] + radius[:, None] * self._dirs[rows]
         # keep outline points whose outside is dark background (not the tube)
         out_pts = (center[None, :] + (radius + 2.5)[:, None] * self._dirs[rows]).astype(
@@ -285,6 +301,75 @@ class TipTracker:
         fit_px = float(np.sqrt(np.mean(resid**2)) * self.camera.K[0, 0])
         uv = np.asarray(self.camera.project(self.camera.center + 0.05 * c), float)
         return c, beta, fit_px, uv
+
+
+#: the edge fit's reach either side of the first estimate, pixels: the blurred step
+#: (sigma about 1-1.5 px with the camera's blur and the tracker's smoothing) and a few
+#: pixels of the ball's inside, near enough the rim for its slope to be nearly straight
+_EDGE_HALF_PX = 3.0
+
+
+def fit_edges(profiles, steps, start, *, sigma_px: float = 1.0, iterations: int = 5
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Sub-pixel positions of an edge on each of several profiles, and which fits held.
+
+    ``profiles`` (k, n) are values at radii ``steps`` (n,) px, bright inside and
+    dark outside; ``start`` (k,) is a first estimate of each edge. Each profile
+    is fitted (Gauss-Newton, damped) near its start with the image of an edge
+    at radius R blurred by a Gaussian of sigma s: the background b outside, and
+    inside a brightness A at the edge changing by g per pixel inward,
+
+        f(r) = b (1 - F(x)) + A F(x) + g ((r - R) F(x) - s phi(x)),   x = (R - r) / s,
+
+    (F and phi the normal distribution and density; the convolution of that
+    profile with the blur). The slope g is why: a ball lit from one side is
+    brighter or darker at its rim than a few pixels inside, and the crossing of
+    a level halfway between those moves outward where the rim is brighter.
+    Returns R (k,) and a mask of the fits that converged to an edge (a step up
+    from the background, within 1.5 px of the start).
+    """
+    prof = np.asarray(profiles, dtype=float)
+    steps = np.asarray(steps, dtype=float)
+    start = np.asarray(start, dtype=float)
+    k = len(prof)
+    if k == 0:
+        return start.copy(), np.zeros(0, dtype=bool)
+    # each profile's samples within _EDGE_HALF_PX of its start (steps are evenly spaced)
+    ds = steps[1] - steps[0]
+    half = int(round(_EDGE_HALF_PX / ds))
+    first = np.clip(np.round((start - steps[0]) / ds).astype(int) - half, 0,
+                    max(len(steps) - (2 * half + 1), 0))
+    idx = first[:, None] + np.arange(min(2 * half + 1, len(steps)))[None, :]
+    r = steps[idx]
+    prof = np.take_along_axis(prof, idx, axis=1)
+    inner = r < start[:, None] - 1.0
+    outer = r > start[:, None] + 1.0
+    b0 = (prof * outer).sum(1) / np.maximum(outer.sum(1), 1)
+    a0 = (prof * inner).sum(1) / np.maximum(inner.sum(1), 1)
+    th = np.stack([b0, a0, np.zeros(k), start, np.full(k, float(sigma_px))], axis=1)
+    damping = 1e-6  # Marquardt's, small: A, g, R and s are strongly correlated
+    J = np.empty(r.shape + (5,))
+    for _ in range(iterations):
+        b, A, g, R, sg = (th[:, i:i + 1] for i in range(5))
+        x = (R - r) / sg
+        F = ndtr(x)
+        phi = np.exp(-0.5 * x * x) * (1.0 / math.sqrt(2.0 * math.pi))
+        along = (r - R) * F - sg * phi
+        step_h = A - b
+        res = b + step_h * F + g * along - prof
+        J[..., 0] = 1.0 - F
+        J[..., 1] = F
+        J[..., 2] = along
+        J[..., 3] = step_h * phi / sg - g * F
+        J[..., 4] = -x * J[..., 3] - g * (phi + x * F)
+        Jt = J.transpose(0, 2, 1)
+        JtJ = Jt @ J
+        JtJ += np.eye(5) * (damping * JtJ.diagonal(axis1=1, axis2=2)[:, :, None] + 1e-9)
+        th -= np.linalg.solve(JtJ, Jt @ res[..., None])[..., 0]
+        th[:, 4] = np.clip(th[:, 4], 0.3, 4.0)
+    R = th[:, 3]
+    ok = np.isfinite(th).all(axis=1) & (np.abs(R - start) < 1.5) & (th[:, 1] > th[:, 0])
+    return np.where(ok, R, start), ok
 
 
 def front_view_tip(obs: MarkerObservation, camera: Camera,
