@@ -18,8 +18,12 @@ background up to the ball whose inside may slope, because a shaded ball is
 not equally bright up to its rim. (The crossing of the level halfway between
 the ball a few pixels inside and the background, which this replaces, put the
 outline of a ball lit from one side outward on its lit side, where the rim is
-brighter than its inside: about 0.1 px, a constant 0.03 mm in the endoscope's
-front view under the synthetic lamp.) The outline's pixels become
+brighter than its inside: about 0.13 px, a nearly constant (-0.02, -0.04) mm
+in the endoscope's front view under the synthetic lamp.) Pixel coordinates
+are OpenCV's: pixel (i, j)'s centre is at (u, v) = (i, j), as in the region
+centroids and ``cv2.remap``'s samples here, and as the renderer casts its rays
+(:mod:`softcath.vision.render`) - with no offset between the two, an evenly lit
+mark is found within 0.03 px. The outline's pixels become
 rays; the rays that graze a ball of radius rho at distance D form a right
 circular cone of half-angle beta = asin(rho / D) around the direction of its
 centre c, so ``d_k . c = cos(beta)`` for every outline ray ``d_k`` - linear in
@@ -309,7 +313,7 @@ class TipTracker:
 _EDGE_HALF_PX = 3.0
 
 
-def fit_edges(profiles, steps, start, *, sigma_px: float = 1.0, iterations: int = 5
+def fit_edges(profiles, steps, start, *, sigma_px: float = 1.0, iterations: int = 4
               ) -> tuple[np.ndarray, np.ndarray]:
     """Sub-pixel positions of an edge on each of several profiles, and which fits held.
 
@@ -317,12 +321,12 @@ def fit_edges(profiles, steps, start, *, sigma_px: float = 1.0, iterations: int 
     dark outside; ``start`` (k,) is a first estimate of each edge. Each profile
     is fitted (Gauss-Newton, damped) near its start with the image of an edge
     at radius R blurred by a Gaussian of sigma s: the background b outside, and
-    inside a brightness A at the edge changing by g per pixel inward,
+    A + g (r - R) inside (A at the edge, sloping by g per pixel),
 
         f(r) = b (1 - F(x)) + A F(x) + g ((r - R) F(x) - s phi(x)),   x = (R - r) / s,
 
     (F and phi the normal distribution and density; the convolution of that
-    profile with the blur). The slope g is why: a ball lit from one side is
+    profile with the blur, in closed form). The slope g is why: a ball lit from one side is
     brighter or darker at its rim than a few pixels inside, and the crossing of
     a level halfway between those moves outward where the rim is brighter.
     Returns R (k,) and a mask of the fits that converged to an edge (a step up
@@ -365,7 +369,11 @@ def fit_edges(profiles, steps, start, *, sigma_px: float = 1.0, iterations: int 
         Jt = J.transpose(0, 2, 1)
         JtJ = Jt @ J
         JtJ += np.eye(5) * (damping * JtJ.diagonal(axis1=1, axis2=2)[:, :, None] + 1e-9)
-        th -= np.linalg.solve(JtJ, Jt @ res[..., None])[..., 0]
+        rhs = Jt @ res[..., None]
+        try:
+            th -= np.linalg.solve(JtJ, rhs)[..., 0]
+        except np.linalg.LinAlgError:  # a degenerate profile: least norm for all this once
+            th -= (np.linalg.pinv(JtJ) @ rhs)[..., 0]
         th[:, 4] = np.clip(th[:, 4], 0.3, 4.0)
     R = th[:, 3]
     ok = np.isfinite(th).all(axis=1) & (np.abs(R - start) < 1.5) & (th[:, 1] > th[:, 0])
