@@ -68,12 +68,11 @@ def test_fit_to_a_recorded_session_recovers_the_device(recorded):
               f"z = {(e.value - truth) / e.fitted_std_error:+.2f}")
         if e.name.startswith("angle_"):
             # The tracker finds the lamp-lit mark off by a nearly constant (-0.004, -0.02) mm
-            # with the camera's blur and noise (tests/test_vision_track_centre.py; the
-            # shaded rim, docs/closed-loop.md section 2), and a constant front-view offset is
-            # not a parameter of the model: it turns the fitted angles of R and G by
-            # 0.2-0.3 deg, beyond their intervals (+-0.14 deg). Held here: within 0.5 deg of
-            # the truth (0.05 mm at the 6-10 mm the tours reach is 0.3-0.5 deg), where the
-            # design is 1.1 to 4.1 deg off.
+            # with the camera's blur and noise (its shaded rim, docs/closed-loop.md section
+            # 2), and a constant front-view offset is not a parameter of the model: it turns
+            # the fitted angles of R and G by about 0.2 deg, beyond their intervals (+-0.11
+            # to 0.14 deg). Held here: within 0.5 deg of the truth (0.05 mm at the 6-10 mm
+            # the tours reach is 0.3-0.5 deg), where the design is 1.1 to 4.1 deg off.
             assert abs(e.value - truth) <= 0.5 < abs(e.start - truth), (e.name, truth, e.value)
         else:
             assert e.contains(truth), (e.name, truth, e.value, e.ci_low, e.ci_high)
