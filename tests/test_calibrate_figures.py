@@ -132,12 +132,20 @@ def test_held_out_table_rows():
 
     rows = {r.key: r for r in held_out_table()}
     fitted = [r for r in rows.values() if r.fitted]
-    assert len(fitted) == 5 and len(rows) == 12
+    assert len(fitted) == 5 and len(rows) == 13
     # The paper's scheme takes EI from the bending test itself (section 4): 15 mm back.
     bend = next(r for r in fitted if r.key.endswith("bending_deflection"))
     assert bend.paper_scheme == pytest.approx(15.0, rel=1e-9)
     # Held out, with the paper's values from softcath.paper (section 5.3: 0.2 N).
     assert rows["ws.tip_force"].paper == 0.2 and not rows["ws.tip_force"].fitted
     assert rows["fig18.angle"].paper == 13.3
+    # The working range's low end (abstract: 137-827 kPa). The paper's scheme (its
+    # improved MPAM model, critical pressure 130 kPa without load) starts above it;
+    # the rod's braid-energy law (critical pressure 53 kPa) starts far below: held out,
+    # and missed (docs/reproduction.md).
+    low = rows["mpam.working_low"]
+    assert low.paper == 137.0 and not low.fitted
+    assert 130.0 < low.paper_scheme < 200.0
+    assert 53.0 < low.rod < 100.0
     for r in rows.values():
         assert math.isfinite(r.rod) and math.isfinite(r.paper_scheme) and r.source

@@ -54,6 +54,10 @@ _PAPER = (
                note="softcath: tangent dF/dx at zero load (softcath.mpam.stiffness_curve)"),
     PaperValue("mpam.stiffness_measured", "same, measured", 0.63, "N/mm", "section 3.2, Fig. 8",
                note="softcath: the same model figure, compared with the measurement"),
+    PaperValue("mpam.working_low", "lowest pressure of the working range", 137.0, "kPa",
+               "abstract and section 1: 'by applying 137 kPa-827 kPa pressure'",
+               note="softcath: the pressure at which one muscle alone first moves the tip "
+                    "0.1 mm (the muscles elongate below their critical pressure, Fig. 3)"),
     PaperValue("mpam.rms_40", "model error, RMS of max contraction, 40 mm MPAM", 4.6, "%",
                "section 3.2, Fig. 6", reproducible=False,
                note="needs the paper's measured points, which are only in the figure; "

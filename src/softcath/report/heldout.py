@@ -67,6 +67,18 @@ def _rod_pose(design: EndEffectorDesign, p_kpa):
     return rod_pose(design, np.asarray(p_kpa, dtype=float) * KPA)
 
 
+def _onset_kpa(design: EndEffectorDesign, model: str) -> float:
+    """The pressure (kPa, 1 kPa steps) at which muscle R alone first moves the tip 0.1 mm."""
+    from ..kinematics import forward_pose
+
+    grid = np.arange(0.0, design.max_pressure / KPA + 0.5, 1.0)
+    p = np.zeros((grid.size, 3))
+    p[:, 0] = grid * KPA
+    deflection = np.asarray(forward_pose(design, p, model=model).deflection_m)
+    moved = np.flatnonzero(deflection >= 0.1 * MM)
+    return float(grid[moved[0]]) if moved.size else math.nan
+
+
 def _angle_to_j(direction) -> float:
     """Angle (deg) between the plane through k and ``direction`` (x, y) and the j axis."""
     x, y = float(direction[0]), float(direction[1])
@@ -108,6 +120,13 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
                                fig.source, True, rod, scheme))
 
     # --- held out
+    # The abstract's working range starts at 137 kPa: where the muscles, which
+    # elongate below their critical pressure (Fig. 3), start to bend the tip.
+    v = paper("mpam.working_low")
+    rows.append(HeldOutRow(v.key, "pressure at which one muscle first moves the tip 0.1 mm "
+                           "(the working range's low end)", v.unit, v.value, v.source, False,
+                           _onset_kpa(rod_design, "rod"), _onset_kpa(scheme_design, "paper")))
+
     rod_max = _rod_pose(rod_design, [pmax, 0, 0])
     sch_max = _paper_pose(scheme_design, [pmax, 0, 0])
     # Fig. 20 measures the catheter's tip, which the rod carries on its rigid tip
