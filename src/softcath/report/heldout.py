@@ -123,8 +123,8 @@ def held_out_table(rod_design: EndEffectorDesign = PAPER_PROTOTYPE,
     # The abstract's working range starts at 137 kPa: where the muscles, which
     # elongate below their critical pressure (Fig. 3), start to bend the tip.
     v = paper("mpam.working_low")
-    rows.append(HeldOutRow(v.key, "pressure at which one muscle first moves the tip 0.1 mm "
-                           "(the working range's low end)", v.unit, v.value, v.source, False,
+    rows.append(HeldOutRow(v.key, "one muscle first moves the tip 0.1 mm (range's low end)",
+                           v.unit, v.value, v.source, False,
                            _onset_kpa(rod_design, "rod"), _onset_kpa(scheme_design, "paper")))
 
     rod_max = _rod_pose(rod_design, [pmax, 0, 0])
