@@ -47,27 +47,22 @@ class TendonLaw:
 
     def _longest_length(self) -> float:
         """The longest length the law's ``force`` accepts (bisection on its range check)."""
-        lo, hi = self.rest_length, self.muscle.strand_length
-        if self._accepts(hi * (1.0 - 1e-9)):
-            return hi * (1.0 - 1e-9)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            if self._accepts(mid):
-                lo = mid
-            else:
-                hi = mid
-        return lo
+        top = self.muscle.strand_length * (1.0 - 1e-9)
+        return top if self._accepts(top) else self._accepted_edge(self.rest_length, top)
 
     def _shortest_length(self) -> float:
         """The shortest length the law's ``force`` accepts (shorter is slack: locked braid)."""
-        lo, hi = 0.0, self.rest_length
+        return self._accepted_edge(self.rest_length, 0.0)
+
+    def _accepted_edge(self, inside: float, outside: float) -> float:
+        """Bisection between a length the law accepts and one it refuses: the last accepted."""
         for _ in range(60):
-            mid = 0.5 * (lo + hi)
+            mid = 0.5 * (inside + outside)
             if self._accepts(mid):
-                hi = mid
+                inside = mid
             else:
-                lo = mid
-        return hi
+                outside = mid
+        return inside
 
     def slack_lengths(self, pressures_pa) -> np.ndarray | None:
         """What :meth:`tension` needs to tell slack from taut at these pressures: the
