@@ -178,16 +178,20 @@ def test_the_api_docs_load_nothing_from_outside(teleop):
 
 def test_commands_are_rate_limited_per_client_but_never_the_estop(teleop):
     # 1000 heartbeats pipelined on one connection: the server answers them back to back.
-    # The bucket holds 50 and refills at 250 a second, so unless answering 1000 takes
-    # the server over 3.8 s, one is refused with 429 (and the connection closed).
+    # The bucket holds 50 and refills at 250 a second (server.COMMAND_BURST and
+    # COMMAND_RATE_HZ): never more than that is answered with 200, and whenever 1000
+    # arrive faster than it allows (answering them takes under 3.8 s), one is refused
+    # with 429 and the connection closed. (A server slower than 250 a second, as on a
+    # starved machine, answers every one within the limit: nothing to refuse then.)
     one = (f"POST /api/heartbeat HTTP/1.1\r\nHost: {teleop.host}\r\n"
            f"Authorization: Bearer {TOKEN}\r\nContent-Length: 0\r\n\r\n").encode()
     t0 = time.monotonic()
     reply = _raw(teleop, one * 1000)
     elapsed = time.monotonic() - t0
     ok = reply.count(b"HTTP/1.1 200")
-    assert b"HTTP/1.1 429" in reply and b"retry-after" in reply.lower(), (ok, elapsed)
     assert ok <= 50 + 250 * elapsed + 5, (ok, elapsed)
+    if 1000 > 50 + 250 * elapsed + 5:
+        assert b"HTTP/1.1 429" in reply and b"retry-after" in reply.lower(), (ok, elapsed)
     assert all(teleop.http.post("/api/estop").status_code == 200 for _ in range(60))
     assert teleop.http.get("/api/state").json()["estop"] is True
     wait_for(lambda: teleop.http.post("/api/reset").status_code == 200, timeout=5)
