@@ -396,6 +396,10 @@ def test_model_ik_on_the_rod_reaches_the_bands_beside_the_rays():
     # a target beyond the workspace is still moved onto its edge, not co-contracted
     far = solver.solve(np.array([0.0, 40e-3]), "model", predict="model")
     assert far.clamped and not far.cocontracted
+    # the paper's scheme inverts pairs only (section 5): its bands stay clamped
+    paper = get_solver(design).solve(targets[co][:20], "model", predict="none")
+    assert not np.any(paper.cocontracted)
+    assert np.all(np.count_nonzero(paper.pressures_pa, axis=1) <= 2)
 
 
 def test_polishing_on_the_rod_never_loses_the_tables_answer():

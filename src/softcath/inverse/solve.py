@@ -110,7 +110,8 @@ class IKResult:
         cocontracted: True where the target lay in a band no pair reaches
             (beside a muscle's ray, or round the rest position) and all three
             muscles are on: the pair of ``sector`` and the third at its lowest
-            working pressure (:func:`softcath.inverse.model.solve_cocontraction`).
+            working pressure (:func:`softcath.inverse.model.solve_cocontraction`;
+            backbone models other than the paper's scheme, which inverts pairs).
     """
 
     method: str
@@ -186,6 +187,11 @@ class IKSolver:
                                        self.workspace.units, self._pair_idx)
         self._on_model = ModelProblem(self.forward.tips, self._lo, self._hi,
                                       self.workspace.units, self._pair_idx)
+        # Three muscles on for a pair's bands: on the rod (and any backbone model but the
+        # paper's). The paper's scheme inverts pairs (section 5), and its three-muscle
+        # pose is a solve of milliseconds: one band target cost 21 ms median, up to
+        # 0.6 s, against 1.3 ms on the rod's table.
+        self._cocontraction = getattr(self.forward, "model", "paper") != "paper"
         one = getattr(self.forward, "tip_one", None)
         self._tip_one = one if one is not None else (
             lambda p: tuple(float(c) for c in self.forward.tips(np.asarray(p).reshape(1, 3))[0]))
@@ -216,7 +222,7 @@ class IKSolver:
         if single and not polish:
             one = self._paper_one if method == "paper" else self._model_one
             res = one(float(v[0, 0]), float(v[0, 1]), predict == "tables")
-            if method == "model" and res.clamped:
+            if method == "model" and res.clamped and self._cocontraction:
                 res = self._cocontract_one(res, predict != "none")
         else:
             if method == "paper":
@@ -457,7 +463,7 @@ class IKSolver:
         norm = np.linalg.norm(v, axis=1)
         t = np.linalg.norm(reached, axis=1) / np.where(norm > 0, norm, 1.0)
         band = np.asarray(res.clamped, bool) & ~(_along(reached, v) & (t < 1.0)) & (norm > 0)
-        if not np.any(band):
+        if not self._cocontraction or not np.any(band):
             return dataclasses.replace(res, cocontracted=flags)
         idx = np.nonzero(band)[0]
         sector = np.asarray(res.sector).copy()
