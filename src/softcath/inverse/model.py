@@ -609,7 +609,6 @@ def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
 
         lo = prob.low_pa[pair]
         hi = np.full((rows.size, 2), prob.high_pa)
-        r = np.arange(rows.size)
         q0 = np.stack([start_pa[rows, pair[:, 0]], start_pa[rows, pair[:, 1]]], axis=1)
         if mid:
             q0 = 0.5 * (lo + hi)
@@ -618,7 +617,7 @@ def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
         ok = rn < NEWTON_TOL_M
         hit = rows[ok]
         p = _pressures(pair[ok], q[ok])
-        p[r[:hit.size], third[ok]] = held[ok]
+        p[np.arange(hit.size), third[ok]] = held[ok]
         p_out[hit] = p
         tips_out[hit] = tips[ok]
         reached[hit] = True
@@ -631,8 +630,8 @@ def cocontract_one(tip_one, prob: ModelProblem, vx: float, vy: float, sectors, s
 
     ``tip_one(p) -> (x, y, z)`` is the forward model's tip for one triple (the
     rod's table in plain floats); the Jacobian is a forward difference of it;
-    the same starts. Returns (pressures (3,) list, tip (3,), sector, evaluations), or None when
-    no pair reaches the target.
+    the same starts. Returns (pressures (3,) list, tip (3,), sector,
+    evaluations), or None when no pair reaches the target.
     """
     hi = float(prob.high_pa)
     evals = 0

@@ -388,7 +388,7 @@ class IKSolver:
         # the origin, t < 1), start there on the ray. A target moved sideways instead
         # (between a muscle's ray and its minimum-pressure curve) is not beyond reach:
         # the ray solve would carry it out to the maximum pressure.
-        far = np.asarray(first.clamped, bool) & (t0 < 1.0) & _along(first.reached_m, v)
+        far = np.asarray(first.clamped, bool) & _moved_inward(first.reached_m, v)
         sat0 = np.argmax(q0, axis=1)
         ans = solve_model(self._on_model, v, sector, q0, far, sat0, t0)
         # Polishing must not lose what the tables found: where the model's own tip at
@@ -417,17 +417,12 @@ class IKSolver:
         # Near a sector boundary, or where the pair fell short, the neighbouring
         # pair may do better: the one that lands nearer the target wins, and of
         # two that both land on it, the one with the smaller total pressure.
-        ang = np.arctan2(v[:, 1], v[:, 0])
-        alpha = self.workspace.directions_rad
-        pair = self._pair_idx[sector]
-        d_i = np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 0]]))))
-        d_j = np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 1]]))))
+        d_i, d_j = _ray_angles(v, self._pair_idx[sector], self.workspace.directions_rad)
         retry = ((np.minimum(d_i, d_j) < _BOUNDARY_MARGIN_RAD) | ~ans.converged
                  | (ans.clamped & ~dec.clamped)) & (np.linalg.norm(v, axis=1) > 0)
         if np.any(retry):
             idx = np.nonzero(retry)[0]
-            # S_{k-1} shares e_i with S_k, S_{k+1} shares e_j.
-            other = np.where(d_i[idx] < d_j[idx], (sector[idx] + 2) % 3, (sector[idx] + 1) % 3)
+            other = _across_nearer_ray(sector[idx], d_i[idx], d_j[idx])
             pair_o = self._pair_idx[other]
             p0o = np.zeros((idx.size, 3))
             rows = np.arange(idx.size)
@@ -457,12 +452,10 @@ class IKSolver:
         forward model (its own sector first, then the two others), each from the
         pair's pressures in ``start_pa`` (N, 3).
         """
-        n = len(v)
-        flags = np.zeros(n, bool)
+        flags = np.zeros(len(v), bool)
         reached = np.asarray(res.reached_m, float)
-        norm = np.linalg.norm(v, axis=1)
-        t = np.linalg.norm(reached, axis=1) / np.where(norm > 0, norm, 1.0)
-        band = np.asarray(res.clamped, bool) & ~(_along(reached, v) & (t < 1.0)) & (norm > 0)
+        band = (np.asarray(res.clamped, bool) & ~_moved_inward(reached, v)
+                & (np.linalg.norm(v, axis=1) > 0))
         if not self._cocontraction or not np.any(band):
             return dataclasses.replace(res, cocontracted=flags)
         idx = np.nonzero(band)[0]
@@ -496,23 +489,17 @@ class IKSolver:
     def _cocontraction_order(self, v: np.ndarray, sector: np.ndarray) -> np.ndarray:
         """The pairs to try with the third muscle on, (M, 3): the target's own pair (it
         reaches most band targets), then the one across the nearer ray, then the last."""
-        pair = self._pair_idx[sector]
-        ang = np.arctan2(v[:, 1], v[:, 0])
-        alpha = self.workspace.directions_rad
-        d_i = np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 0]]))))
-        d_j = np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 1]]))))
-        across = np.where(d_i < d_j, (sector + 2) % 3, (sector + 1) % 3)
+        d_i, d_j = _ray_angles(v, self._pair_idx[sector], self.workspace.directions_rad)
+        across = _across_nearer_ray(sector, d_i, d_j)
         return np.stack([sector, across, 3 - across - sector], axis=1)
 
     def _cocontract_one(self, res: IKResult, want_tip: bool) -> IKResult:
         """One target's :meth:`_cocontract`, in plain floats on the forward model's tip."""
         x, y = (float(c) for c in res.target_m)
-        norm = math.hypot(x, y)
-        rx, ry = (float(c) for c in res.reached_m)
-        along = abs(rx * y - ry * x) <= 1e-9 * norm * norm
-        if norm == 0.0 or (math.hypot(rx, ry) < norm and along):
+        v = np.array([[x, y]])
+        if (x == 0.0 and y == 0.0) or _moved_inward(res.reached_m, v)[0]:
             return res   # beyond the workspace: moved along the line to the origin
-        order = self._cocontraction_order(np.array([[x, y]]), np.array([int(res.sector)]))[0]
+        order = self._cocontraction_order(v, np.array([int(res.sector)]))[0]
         found = cocontract_one(self._tip_one, self._on_model, x, y, order, res.pressures_pa)
         if found is None:
             return res
@@ -537,11 +524,27 @@ class IKSolver:
         return ans, ans.iterations.copy()
 
 
-def _along(reached: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rows where ``reached`` (N, 2) lies on the line through the origin and ``v``."""
-    r = np.asarray(reached, float)
+def _moved_inward(reached, v: np.ndarray) -> np.ndarray:
+    """Rows (N,) whose target ``v`` (N, 2) was moved onto the workspace's outer edge: to
+    ``reached = t v`` with t < 1, along the line to the origin (Fig. 25), not sideways."""
+    r = np.asarray(reached, float).reshape(-1, 2)
+    vv = np.sum(v * v, axis=1)
     cross = r[:, 0] * v[:, 1] - r[:, 1] * v[:, 0]
-    return np.abs(cross) <= 1e-9 * np.maximum(np.sum(v * v, axis=1), 1e-24)
+    along = np.abs(cross) <= 1e-9 * np.maximum(vv, 1e-24)
+    return along & (np.sum(r * r, axis=1) < vv)
+
+
+def _ray_angles(v: np.ndarray, pair: np.ndarray, alpha: np.ndarray):
+    """Angles (rad) from each target ``v`` (N, 2) to the rays of its pair's two muscles."""
+    ang = np.arctan2(v[:, 1], v[:, 0])
+    return (np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 0]])))),
+            np.abs(np.angle(np.exp(1j * (ang - alpha[pair[:, 1]])))))
+
+
+def _across_nearer_ray(sector: np.ndarray, d_i: np.ndarray, d_j: np.ndarray) -> np.ndarray:
+    """The neighbouring sector across the nearer of the pair's rays: S_{k-1} shares e_i
+    with S_k, S_{k+1} shares e_j."""
+    return np.where(d_i < d_j, (sector + 2) % 3, (sector + 1) % 3)
 
 
 def _subset(dec: Decomposition, idx: np.ndarray) -> Decomposition:
