@@ -378,7 +378,9 @@ def test_model_ik_on_the_rod_reaches_the_bands_beside_the_rays():
     targets = np.stack([r * np.cos(th), r * np.sin(th)], axis=1)
     res = solver.solve(targets, "model", predict="model", polish=True)
     co = np.asarray(res.cocontracted)
-    assert 0.2 < co.mean() < 0.8            # the bands are a large part of this disc
+    # the bands are a large part of this disc: 48 % of 4,000 such targets measured
+    # (docs/inverse.md, "The bands beside the rays")
+    assert 0.2 < co.mean() < 0.8
     assert not np.any(res.clamped)
     miss = np.linalg.norm(res.predicted_tip_m[:, :2] - targets, axis=1)
     assert miss.max() < 0.1e-3               # model IK <= 0.1 mm (issue's target)
