@@ -41,6 +41,29 @@ def server():
         yield srv
 
 
+def click_camera(tab: Page, u: float, v: float, tries: int = 5) -> list[float]:
+    """Click the camera image at its pixel (u, v); the pixel the page sent.
+
+    Under load the CAMERA TOO SLOW banner comes and goes and moves the image on
+    the page; the page refuses a click on an image that just moved (static/place.js),
+    and the click is made again on the image where it is then.
+    """
+    page = tab.page
+    for _ in range(tries):
+        tab.wait("window.softcath.settled()", timeout=WAIT_S)
+        refused = page.evaluate("window.softcath.clicksRefused")
+        page.evaluate("window.softcath.cameraTargetSent = null")
+        b = page.locator("#camera").bounding_box()
+        x, y = b["x"] + u * b["width"] / 320, b["y"] + v * b["height"] / 320
+        page.mouse.click(round(x), round(y))
+        tab.wait(f"window.softcath.cameraTargetSent || window.softcath.clicksRefused > {refused}",
+                 timeout=WAIT_S)
+        sent = page.evaluate("window.softcath.cameraTargetSent")
+        if sent is not None:
+            return sent
+    raise AssertionError(f"the page refused {tries} clicks on a moving camera image")
+
+
 def test_close_the_loop_watch_the_camera_and_click_a_target_on_it(browser, server):
     tab = Page(browser, server.url)
     page = tab.page
@@ -64,16 +87,14 @@ def test_close_the_loop_watch_the_camera_and_click_a_target_on_it(browser, serve
         wait("document.getElementById('btn-loop').textContent === 'Open the loop'")
         # a click on the image where the camera sees (-5, 4) mm at the model's tip height
         u, v = server.session.servo.target_to_pixel([-5e-3, 4e-3])
-        b = page.locator("#camera").bounding_box()
-        x = round(b["x"] + u * b["width"] / 320)
-        y = round(b["y"] + v * b["height"] / 320)
-        page.mouse.click(x, y)
-        # the pixel the page sent for that point of the screen, converted by the server
-        pu, pv = page.evaluate(f"window.softcath.camera.toImage({x}, {y})")
+        pu, pv = click_camera(tab, u, v)
+        # the pixel under the pointer: a click is rounded to a screen pixel (~1 image pixel)
+        assert np.hypot(pu - u, pv - v) < 1.0
+        # the target is the point the server sees at the pixel the page sent
         expected = server.session.servo.pixel_to_target_m(pu, pv) * 1e3
         wait(f"Math.hypot(window.softcath.state.target_mm[0] - {expected[0]}, "
              f"window.softcath.state.target_mm[1] - {expected[1]}) < 0.01")
-        # within a screen pixel of the point aimed at (a pixel is ~0.3 mm at the tip)
+        # within a screen pixel or so of the point aimed at (a pixel is ~0.3 mm at the tip)
         assert np.hypot(expected[0] + 5.0, expected[1] - 4.0) < 0.6
         # the target drawn on the image moves to the click
         wait(f"window.softcath.camera.meta.target_px && "

@@ -1,6 +1,7 @@
 """The page's layout in a real browser (Debian's chromium, Playwright): what fits on a
 phone, where the knob is, what is drawn where a clamped target lands, what the link
-chip says when the server is gone."""
+chip says when the server is gone, and what a click or a drag does when a banner
+pushes the page down under the pointer."""
 
 from __future__ import annotations
 
@@ -148,3 +149,63 @@ def test_3d_axes_are_not_in_the_muscles_colours(browser, server):
         for r, g, b in colours:
             assert max(r, g, b) > 80  # the axis was found
             assert max(r, g, b) - min(r, g, b) < 40, (r, g, b)  # grey: not #a33 / #3a3
+
+
+#: Shows a message in the banner, which pushes everything below it down (what an
+#: E-stop, a lost mark or a slow camera does), as the page itself would.
+PUSH_DOWN = """
+  const b = document.getElementById('banner');
+  b.hidden = false; b.className = 'banner warn'; b.textContent = 'a message above the views';
+"""
+
+
+def test_a_click_on_a_view_that_was_just_pushed_sets_no_target(browser, server):
+    with open_page(browser, server) as page:
+        top = box(page, "#front")["y"]
+        # the push and the click in one task: the press comes within the settling time
+        out = page.evaluate("() => {" + PUSH_DOWN + """
+          const c = document.getElementById('front'), r = c.getBoundingClientRect();
+          const at = {bubbles: true, clientX: r.left + r.width / 2, clientY: r.top + r.height / 4};
+          c.dispatchEvent(new PointerEvent('pointerdown', at));
+          c.dispatchEvent(new PointerEvent('pointerup', at));
+          c.dispatchEvent(new MouseEvent('click', at));
+          return [r.top, window.softcath.clicksRefused];
+        }""")
+        assert out[0] > top + 10  # the banner did push the view down
+        assert out[1] == 1
+        assert "moved as you clicked" in page.locator("#banner").inner_text()
+        # a few states later the target is still the reset's centre (the click was at +y)
+        n = page.evaluate("() => window.softcath.statesReceived")
+        wait_for(lambda: page.evaluate("() => window.softcath.statesReceived") > n + 5)
+        st = page.evaluate("() => window.softcath.state")
+        assert st["target_mm"] == [0, 0], st
+        # once the view has stayed in place, the same click sets the target
+        wait_for(lambda: page.evaluate("() => window.softcath.settled()"))
+        b = box(page, "#front")
+        page.mouse.click(b["x"] + b["width"] / 2, b["y"] + b["height"] / 4)
+        st = wait_for(lambda: (s := page.evaluate("() => window.softcath.state"))
+                      ["target_mm"][1] > 5 and s)
+        assert st["target_mm"][1] > 5 and abs(st["target_mm"][0]) < 1.0
+
+
+def test_a_banner_under_a_held_stick_does_not_make_it_jump(browser, server):
+    with open_page(browser, server) as page:
+        pad = box(page, "#stick")
+        cx, cy = centre(pad)
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        x0, y0 = cx + 0.2 * pad["width"], cy - 0.2 * pad["height"]
+        page.mouse.move(x0, y0, steps=4)
+        sent = page.evaluate("() => window.softcath.lastSent")
+        assert sent[0] > 100 and sent[1] > 100
+        # an E-stop from elsewhere (the HTTP route): its banner stays up and pushes the pad
+        # down under the held finger
+        httpx.post(server.url + "api/estop")
+        wait_for(lambda: page.locator("#banner").is_visible())
+        assert box(page, "#stick")["y"] > pad["y"] + 10
+        page.mouse.move(x0 + 1, y0)  # the finger hardly moves
+        wait_for(lambda: page.evaluate("() => window.softcath.lastSent[0]") != sent[0])
+        now = page.evaluate("() => window.softcath.lastSent")
+        # one pixel of a ~200 px pad is ~7 stick units; the push (tens of pixels) is not seen
+        assert now[1] == sent[1] and 0 < now[0] - sent[0] < 20, (sent, now)
+        page.mouse.up()

@@ -19,9 +19,10 @@ __all__ = ["CHROMIUM_ARGS", "chromium_args", "chromium", "browser", "Page"]
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-#: The page has drawn its first state and read its configuration.
+#: The page has drawn its first state and read its configuration, and the views a click
+#: aims at have stayed in place long enough to take a click (static/place.js).
 READY = ("window.softcath && window.softcath.state && window.softcath.state.step >= 0 && "
-         "window.softcath.config")
+         "window.softcath.config && window.softcath.settled()")
 
 
 def chromium_args():

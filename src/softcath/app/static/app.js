@@ -18,20 +18,29 @@ const S = (window.softcath = {
   config: null, workspace: null, state: null, connected: false,
   fps: 0, streamHz: 0, rttMs: null, framesDrawn: 0, statesReceived: 0, frameGaps: 0,
   lastSent: null, errors: [], gamepad: null, view: null, front: null, inputDelaysMs: [],
-  cameraFrame: null, cameraImages: 0,
+  cameraFrame: null, cameraImages: 0, cameraTargetSent: null, clicksRefused: 0,
+  // true once every view a click can aim at has stayed in its place for a moment
+  settled: () => front.place.settled() && camera.place.settled(),
 });
 
 const view = (S.view = new View3D($("view3d")));
+// A click on a view that was moving on the page (a banner had just pushed it) sets
+// no target: the point under the pointer is not the point the operator aimed at.
+function clickRefused(what) {
+  S.clicksRefused += 1;
+  flash(`The ${what} moved as you clicked (a message appeared above it): no target was set — click again`);
+}
 const front = (S.front = new FrontView($("front"), (x, y) => {
   if (S.config && S.config.mode === "replay") return;
   send({ type: "target", x_mm: Math.round(x * 100) / 100, y_mm: Math.round(y * 100) / 100 });
-}));
+}, () => { if (!(S.config && S.config.mode === "replay")) clickRefused("front view"); }));
 const gauges = new Gauges($("gauges"));
 // A click on the camera image: a target where the endoscopist points (pixels; the
 // server turns them into the front-view point at the model's tip height).
 const camera = (S.camera = new CameraView($("camera"), (u, v) => {
-  send({ type: "camera_target", u_px: Math.round(u * 100) / 100, v_px: Math.round(v * 100) / 100 });
-}));
+  S.cameraTargetSent = [Math.round(u * 100) / 100, Math.round(v * 100) / 100];
+  send({ type: "camera_target", u_px: S.cameraTargetSent[0], v_px: S.cameraTargetSent[1] });
+}, () => clickRefused("camera image")));
 const pad = new StickPad($("stick"), $("stick-knob"), $("stick-ghost"), (x, y, ts) => pushStick(x, y, ts));
 
 // ------------------------------------------------------------------ connection

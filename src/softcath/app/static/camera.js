@@ -3,18 +3,22 @@
 // the target (amber +) and the tip mark the tracker found (ring) drawn on it.
 // A click sets a target where the click is: the page sends the image pixel, the
 // server turns it into the front-view point seen there at the model's tip height.
+// A click while the image moves on the page (place.js) sets nothing: `onRefused`.
+
+import { PlaceWatch, steadyClick } from "./place.js";
 
 export class CameraView {
-  constructor(canvas, onClick) {
+  constructor(canvas, onClick, onRefused) {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
     this.bitmap = null;
     this.meta = null;
     this.size = [320, 320];
-    canvas.addEventListener("click", e => {
+    this.place = new PlaceWatch(canvas);
+    steadyClick(canvas, this.place, e => {
       const [u, v] = this.toImage(e.clientX, e.clientY);
       if (u >= 0 && v >= 0 && u <= this.size[0] && v <= this.size[1]) onClick(u, v, e);
-    });
+    }, onRefused);
   }
 
   setConfig(camera) { if (camera) this.size = camera.image_size_px; }
@@ -33,6 +37,7 @@ export class CameraView {
   }
 
   draw(servo) {
+    this.place.tick();
     const c = this.canvas, dpr = window.devicePixelRatio || 1;
     const W = Math.max(1, Math.round(c.clientWidth * dpr)), H = Math.max(1, Math.round(c.clientHeight * dpr));
     if (c.width !== W || c.height !== H) { c.width = W; c.height = H; }

@@ -5,9 +5,10 @@
 // Seen along +z (from the base toward the tip): x to the right, y up.
 
 import { MUSCLE_COLORS } from "./view3d.js";
+import { PlaceWatch, steadyClick } from "./place.js";
 
 export class FrontView {
-  constructor(canvas, onTarget) {
+  constructor(canvas, onTarget, onRefused) {
     this.canvas = canvas;
     this.ctx = canvas.getContext("2d");
     this.workspace = null;
@@ -15,14 +16,16 @@ export class FrontView {
     this.state = null;
     this.trail = [];
     this.onTarget = onTarget;
-    canvas.addEventListener("click", e => {
+    // A click while the view moves on the page (place.js) sets nothing: `onRefused`.
+    this.place = new PlaceWatch(canvas);
+    steadyClick(canvas, this.place, e => {
       if (!this.onTarget) return;
       const r = canvas.getBoundingClientRect();
       const dpr = window.devicePixelRatio || 1;
       const px = (e.clientX - r.left) * dpr, py = (e.clientY - r.top) * dpr;
       const [x, y] = this.unproject(px, py);
       this.onTarget(x, y, e);
-    });
+    }, e => { if (this.onTarget && onRefused) onRefused(e); });
   }
 
   setWorkspace(ws) { this.workspace = ws; }
@@ -54,6 +57,7 @@ export class FrontView {
   }
 
   draw() {
+    this.place.tick();
     const c = this.canvas, dpr = window.devicePixelRatio || 1;
     const W = Math.max(1, Math.round(c.clientWidth * dpr)), H = Math.max(1, Math.round(c.clientHeight * dpr));
     if (c.width !== W || c.height !== H) { c.width = W; c.height = H; }

@@ -16,9 +16,13 @@ export class StickPad {
     this.value = [0, 0];
     this.active = false;
     this._pointer = null;
+    this._rect = null;
     el.addEventListener("pointerdown", e => {
       if (this._pointer !== null) return;
       this._pointer = e.pointerId;
+      // The pad's place when pressed holds for the whole drag: a banner that pushes
+      // the page down under a held finger must not make the stick jump.
+      this._rect = el.getBoundingClientRect();
       el.setPointerCapture(e.pointerId);
       this.active = true;
       el.classList.add("active");
@@ -36,6 +40,7 @@ export class StickPad {
     const end = e => {
       if (e.pointerId !== this._pointer) return;
       this._pointer = null;
+      this._rect = null;
       this.active = false;
       el.classList.remove("active");
       this.set(0, 0, e.timeStamp);
@@ -46,7 +51,7 @@ export class StickPad {
   }
 
   _fromEvent(e) {
-    const r = this.el.getBoundingClientRect();
+    const r = this._rect || this.el.getBoundingClientRect();
     const nx = ((e.clientX - r.left) / r.width) * 2 - 1;
     const ny = 1 - ((e.clientY - r.top) / r.height) * 2;
     // Full scale where the knob's centre stops (TRAVEL): the knob stays under the finger.
