@@ -21,7 +21,7 @@ from softcath.app.closed_loop import ClosedLoopSpec  # noqa: E402
 from softcath.app.session import TeleopSession  # noqa: E402
 from softcath.hardware import FirstOrderBackend  # noqa: E402
 from support.app import live_server  # noqa: E402
-from support.browser import Page  # noqa: E402
+from support.browser import Page, click_view  # noqa: E402
 
 pytestmark = pytest.mark.browser
 
@@ -39,29 +39,6 @@ def server():
     with live_server(session) as srv:
         srv.session = session
         yield srv
-
-
-def click_camera(tab: Page, u: float, v: float, tries: int = 5) -> list[float]:
-    """Click the camera image at its pixel (u, v); the pixel the page sent.
-
-    Under load the CAMERA TOO SLOW banner comes and goes and moves the image on
-    the page; the page refuses a click on an image that just moved (static/place.js),
-    and the click is made again on the image where it is then.
-    """
-    page = tab.page
-    for _ in range(tries):
-        tab.wait("window.softcath.settled()", timeout=WAIT_S)
-        refused = page.evaluate("window.softcath.clicksRefused")
-        page.evaluate("window.softcath.cameraTargetSent = null")
-        b = page.locator("#camera").bounding_box()
-        x, y = b["x"] + u * b["width"] / 320, b["y"] + v * b["height"] / 320
-        page.mouse.click(round(x), round(y))
-        tab.wait(f"window.softcath.cameraTargetSent || window.softcath.clicksRefused > {refused}",
-                 timeout=WAIT_S)
-        sent = page.evaluate("window.softcath.cameraTargetSent")
-        if sent is not None:
-            return sent
-    raise AssertionError(f"the page refused {tries} clicks on a moving camera image")
 
 
 def test_close_the_loop_watch_the_camera_and_click_a_target_on_it(browser, server):
@@ -87,7 +64,10 @@ def test_close_the_loop_watch_the_camera_and_click_a_target_on_it(browser, serve
         wait("document.getElementById('btn-loop').textContent === 'Open the loop'")
         # a click on the image where the camera sees (-5, 4) mm at the model's tip height
         u, v = server.session.servo.target_to_pixel([-5e-3, 4e-3])
-        pu, pv = click_camera(tab, u, v)
+        # (a slow camera's banner may move the image: the click is made until it is taken)
+        size = page.evaluate("window.softcath.camera.size")
+        click_view(page, "#camera", u / size[0], v / size[1], timeout=WAIT_S)
+        pu, pv = page.evaluate("window.softcath.cameraTargetSent")
         # the pixel under the pointer: a click is rounded to a screen pixel (~1 image pixel)
         assert np.hypot(pu - u, pv - v) < 1.0
         # the target is the point the server sees at the pixel the page sent

@@ -15,7 +15,7 @@ httpx = pytest.importorskip("httpx", reason="needs httpx (the dev extra)")
 playwright = pytest.importorskip("playwright.sync_api")
 
 from support.app import live_server, make_session, wait_for  # noqa: E402
-from support.browser import Page  # noqa: E402
+from support.browser import Page, click_view  # noqa: E402
 
 pytestmark = pytest.mark.browser
 
@@ -101,9 +101,8 @@ def test_clamped_target_lands_on_the_drawn_outline(browser, server):
     with open_page(browser, server) as page:
         ws = httpx.get(server.url + "api/workspace").json()
         outline = ws["outline_mm"]
-        front = box(page, "#front")
         for fx, fy in ((0.97, 0.5), (0.5, 0.97), (0.05, 0.1)):  # well outside, three sides
-            page.mouse.click(front["x"] + front["width"] * fx, front["y"] + front["height"] * fy)
+            click_view(page, "#front", fx, fy)
             st = wait_for(lambda: (s := page.evaluate("() => window.softcath.state"))
                           ["clamped"] and s["stick"] is None and s)
             reached = np.array(st["reached_mm"])
@@ -181,8 +180,7 @@ def test_a_click_on_a_view_that_was_just_pushed_sets_no_target(browser, server):
         assert st["target_mm"] == [0, 0], st
         # once the view has stayed in place, the same click sets the target
         wait_for(lambda: page.evaluate("() => window.softcath.settled()"))
-        b = box(page, "#front")
-        page.mouse.click(b["x"] + b["width"] / 2, b["y"] + b["height"] / 4)
+        click_view(page, "#front", 0.5, 0.25)
         st = wait_for(lambda: (s := page.evaluate("() => window.softcath.state"))
                       ["target_mm"][1] > 5 and s)
         assert st["target_mm"][1] > 5 and abs(st["target_mm"][0]) < 1.0

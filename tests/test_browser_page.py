@@ -22,7 +22,7 @@ from softcath import PAPER_PROTOTYPE
 from softcath.app.session import TeleopSession
 from softcath.hardware import FirstOrderBackend
 from support.app import live_server, make_session, wait_for
-from support.browser import Page
+from support.browser import Page, click_view
 
 pytestmark = pytest.mark.browser
 
@@ -218,8 +218,7 @@ def test_touch_drags_the_stick(browser, server):
 
 
 def test_front_view_click_sets_a_target(page):
-    box = page.page.locator("#front").bounding_box()
-    page.page.mouse.click(box["x"] + box["width"] * 0.5, box["y"] + box["height"] * 0.25)
+    click_view(page.page, "#front", 0.5, 0.25)
     page.wait("window.softcath.state.stick === null && window.softcath.state.target_mm[1] > 5")
     st = page.state()
     assert abs(st["target_mm"][0]) < 1.0  # straight up the front view: +y

@@ -12,7 +12,7 @@ import shutil
 
 import pytest
 
-__all__ = ["CHROMIUM_ARGS", "chromium_args", "chromium", "browser", "Page"]
+__all__ = ["CHROMIUM_ARGS", "chromium_args", "chromium", "browser", "Page", "click_view"]
 
 #: Debian's chromium with the flags it needs to run headless as root in a container
 #: (no sandbox, no GPU, no background network traffic).
@@ -92,3 +92,29 @@ class Page:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def click_view(page, selector, fx, fy, tries=5, timeout=10.0):
+    """Click the view ``selector`` (the front view, the camera image) of a Playwright page
+    at (fx, fy) of its box (0..1, y down) until the page takes the click.
+
+    The page refuses a click on a view that has just moved (static/place.js): on a
+    busy machine a banner comes and goes (CAMERA TOO SLOW, a stalled loop) and
+    pushes the views down. The click is then made again where the view is.
+    """
+    from .app import wait_for
+
+    def js(expr):
+        return page.evaluate(f"() => ({expr})")
+
+    for _ in range(tries):
+        wait_for(lambda: js("window.softcath.settled()"), timeout=timeout)
+        taken, refused = js("[window.softcath.clicksTaken, window.softcath.clicksRefused]")
+        b = page.locator(selector).bounding_box()
+        page.mouse.click(round(b["x"] + fx * b["width"]), round(b["y"] + fy * b["height"]))
+        answered = (f"window.softcath.clicksTaken > {taken} || "
+                    f"window.softcath.clicksRefused > {refused}")
+        wait_for(lambda: js(answered), timeout=timeout)  # noqa: B023 (used at once)
+        if js("window.softcath.clicksTaken") > taken:
+            return
+    raise AssertionError(f"the page refused {tries} clicks on {selector}: it kept moving")

@@ -18,7 +18,7 @@ const S = (window.softcath = {
   config: null, workspace: null, state: null, connected: false,
   fps: 0, streamHz: 0, rttMs: null, framesDrawn: 0, statesReceived: 0, frameGaps: 0,
   lastSent: null, errors: [], gamepad: null, view: null, front: null, inputDelaysMs: [],
-  cameraFrame: null, cameraImages: 0, cameraTargetSent: null, clicksRefused: 0,
+  cameraFrame: null, cameraImages: 0, cameraTargetSent: null, clicksTaken: 0, clicksRefused: 0,
   // true once every view a click can aim at has stayed in its place for a moment
   settled: () => front.place.settled() && camera.place.settled(),
 });
@@ -32,12 +32,14 @@ function clickRefused(what) {
 }
 const front = (S.front = new FrontView($("front"), (x, y) => {
   if (S.config && S.config.mode === "replay") return;
+  S.clicksTaken += 1;
   send({ type: "target", x_mm: Math.round(x * 100) / 100, y_mm: Math.round(y * 100) / 100 });
 }, () => { if (!(S.config && S.config.mode === "replay")) clickRefused("front view"); }));
 const gauges = new Gauges($("gauges"));
 // A click on the camera image: a target where the endoscopist points (pixels; the
 // server turns them into the front-view point at the model's tip height).
 const camera = (S.camera = new CameraView($("camera"), (u, v) => {
+  S.clicksTaken += 1;
   S.cameraTargetSent = [Math.round(u * 100) / 100, Math.round(v * 100) / 100];
   send({ type: "camera_target", u_px: S.cameraTargetSent[0], v_px: S.cameraTargetSent[1] });
 }, () => clickRefused("camera image")));
