@@ -112,8 +112,17 @@ def test_close_the_loop_click_a_target_lose_the_mark_and_open_it_again(live):
     assert c.post("/api/reset").status_code == 200  # the target back at the centre
     wait_for(lambda: not state(c)["estop"], WAIT_S)
     assert state(c)["servo"]["closed_loop"] is True  # still closed, from the vented muscles
+    f1 = state(c)["servo"]["frames"]
     assert c.post("/api/camera/target", json={"u_px": u, "v_px": v}).status_code == 200
     wait_for(lambda: state(c)["measured_tip_mm"][0] is not None, WAIT_S)
+    # The controller has taken the target over (a few frames after the reset's handover)
+    # and sees the tip: a mark lost from now on is lost at an unmoved target. (On a busy
+    # machine late frames count as lost ones, camera_slow; a target that arrives during
+    # such a run is a moved target, which the controller rightly follows open loop.)
+    ctl = session.servo.controller
+    wait_for(lambda: (s := state(c))["servo"]["frames"] >= f1 + 3
+             and s["servo"]["mode"] == "closed_loop"
+             and np.allclose(ctl.target, [-5e-3, 4e-3], atol=1e-5), WAIT_S)
     # the mark hidden: the page and the record say so, the set-points hold
     session.servo.hide_marker(3.0)
     # (the servo block is the camera thread's latest frame; the flags are the latest 200 Hz
