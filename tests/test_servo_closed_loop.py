@@ -95,6 +95,19 @@ def test_servo_command_reports_the_figures():
     assert bad.returncode == 2 and "mismatch" in bad.stderr
 
 
+def test_the_controller_inverts_the_devices_backbone_model_unless_told():
+    # a device on the Cosserat rod: the controller inverts the rod too (seed 0 at
+    # (-5, 4) mm measured 0.92 mm open loop, 0.052 mm closed loop, docs/closed-loop.md)
+    r = _cli("servo", "--target-mm", "-5", "4", "--pneumatics", "lag", "--duration-s", "1.0",
+             "--device-model", "rod", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["device"]["model"] == "rod" and d["device"]["controller_model"] == "rod"
+    assert d["closed_loop_error_mm"] * 10 <= d["open_loop_error_mm"]
+    bad = _cli("servo", "--target-mm", "6", "4", "--controller-model", "beam")
+    assert bad.returncode == 2 and "--controller-model" in bad.stderr
+
+
 def _pair_switches(rec, last_s):
     """Frames in the last ``last_s`` on which the set of muscles sent a pressure changed."""
     on = rec.setpoints_pa > 0

@@ -19,6 +19,8 @@ __all__ = ["register", "add_device_args", "closed_loop_trace"]
 
 def add_device_args(p) -> None:
     """The flags that describe the simulated device and the controller's options."""
+    from ..kinematics.models import BACKBONE_MODELS
+
     p.add_argument("--mismatch", type=float, default=15.0, metavar="PCT",
                    help="the device's uncertain parameters drawn within +-PCT %% of the design, "
                         "muscle angles within +-PCT/3 deg (default 15)")
@@ -26,9 +28,11 @@ def add_device_args(p) -> None:
                    "(default 0)")
     p.add_argument("--device-design", metavar="FILE", default=None,
                    help="the device's own design TOML instead of a drawn mismatch")
-    p.add_argument("--device-model", choices=["paper", "rod"], default="paper",
-                   help="the backbone model the simulated device runs on (the controller "
-                        "keeps the paper's; default paper)")
+    p.add_argument("--device-model", choices=BACKBONE_MODELS, default="paper",
+                   help="the backbone model the simulated device runs on (default paper)")
+    p.add_argument("--controller-model", choices=BACKBONE_MODELS, default=None,
+                   help="the backbone model the controller inverts (default: the device's, "
+                        "so that the mismatch is the drawn parameters alone)")
     p.add_argument("--camera", choices=["endoscope", "stereo"], default="endoscope",
                    help="what measures the tip (default: the endoscope's own camera)")
     p.add_argument("--pneumatics", choices=["plant", "lag"], default="plant",
@@ -68,10 +72,22 @@ def _devices(args, design):
                                fps=fps, noise_sigma=args.noise, blur_sigma_px=args.blur_px,
                                seed=args.seed, model=args.device_model)
 
-    info.update({"model": args.device_model, "camera": args.camera,
+    info.update({"model": args.device_model, "controller_model": _controller_model(args),
+                 "camera": args.camera,
                  "pneumatics": args.pneumatics, "fps": fps,
                  "noise_levels": args.noise, "blur_px": args.blur_px})
     return device_design, info, make
+
+
+def _controller_model(args) -> str:
+    return args.device_model if args.controller_model is None else args.controller_model
+
+
+def _controller_solver(args, design):
+    """The inverse kinematics the controller inverts (``--controller-model``)."""
+    from ..inverse import get_solver
+
+    return get_solver(design, _controller_model(args))
 
 
 def _settings(args):
@@ -129,7 +145,8 @@ def _servo(args) -> Output:
     recorder = _recorder(args, design, info, "servo")
     with make() as dev:
         res = servo_step(design, dev, target * MM, settings=_settings(args),
-                         duration_s=0.1 + args.duration_s, hide=hide)
+                         duration_s=0.1 + args.duration_s, hide=hide,
+                         solver=_controller_solver(args, design))
     data = res.summary()
     data["device"] = info
     record_text = _record(recorder, design, res.record, data)
@@ -174,7 +191,8 @@ def closed_loop_trace(args, design, targets, shape: str) -> Output:
         sys.stderr.write(f"following the {shape} at {speed:g} mm/s, closed loop then open "
                          "loop...\n")
     res = servo_path(design, make, targets, shape, speed_m_s=speed * MM,
-                     closed=shape == "circle", settings=_settings(args))
+                     closed=shape == "circle", settings=_settings(args),
+                     solver=_controller_solver(args, design))
     data = res.summary()
     data["device"] = info
     record_text = _record(recorder, design, res.closed, data)
@@ -233,7 +251,6 @@ def _tour(args, design) -> Output:
     """``softcath servo --tour N``: N seeded targets in turn (a session to calibrate on)."""
     import numpy as np
 
-    from ..inverse import get_solver
     from ..sim.closed_loop import seeded_targets
     from ..sim.session import target_tour
 
@@ -241,13 +258,15 @@ def _tour(args, design) -> Output:
         raise InputError(f"--tour = {args.tour} targets is out of range; allowed 1 to 200")
     if not (math.isfinite(args.hold_s) and 0.1 <= args.hold_s <= 60):
         raise InputError(f"--hold-s = {args.hold_s} s is out of range; allowed [0.1, 60] s")
-    targets = seeded_targets(get_solver(design).workspace, args.tour, seed=args.seed)
+    targets = seeded_targets(_controller_solver(args, design).workspace, args.tour,
+                             seed=args.seed)
     _, info, make = _devices(args, design)
     recorder = _recorder(args, design, info, f"servo --tour {args.tour}")
     if not args.json:
         sys.stderr.write(f"leading the tip to {args.tour} targets, {args.hold_s:g} s each...\n")
     with make() as dev:
-        rec = target_tour(design, dev, targets, hold_s=args.hold_s, settings=_settings(args))
+        rec = target_tour(design, dev, targets, hold_s=args.hold_s, settings=_settings(args),
+                          solver=_controller_solver(args, design))
     # the tip's distance from its target at the end of each hold
     ends = np.minimum(np.searchsorted(rec.time_s, (np.arange(args.tour) + 1) * args.hold_s,
                                       side="left") - 1, len(rec.time_s) - 1)

@@ -193,15 +193,19 @@ def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip(a @ b / (na * nb), -1, 1))))
 
 
-def device_reachable(device_design: EndEffectorDesign, target_m) -> bool:
-    """Whether the device's own model-based inverse kinematics reaches the target unclamped."""
+def device_reachable(device_design: EndEffectorDesign, target_m, model: str = "paper") -> bool:
+    """Whether the device's own model-based inverse kinematics (of its backbone ``model``)
+    reaches the target unclamped."""
     from ..inverse import IKSolver
+    from ..inverse.forward import KinematicsForward
 
-    solver = _DEVICE_SOLVERS.get(id(device_design))
+    key = (id(device_design), model)
+    solver = _DEVICE_SOLVERS.get(key)
     if solver is None or solver.design is not device_design:
-        solver = IKSolver(device_design, use_cache=False)
+        forward = None if model == "paper" else KinematicsForward(device_design, model=model)
+        solver = IKSolver(device_design, forward, use_cache=False)
         _DEVICE_SOLVERS.clear()
-        _DEVICE_SOLVERS[id(device_design)] = solver
+        _DEVICE_SOLVERS[key] = solver
     res = solver.solve(np.asarray(target_m, float), "model", predict="none")
     return bool(not res.clamped and res.converged)
 
@@ -216,7 +220,8 @@ def servo_step(nominal: EndEffectorDesign, device: SimulatedDevice, target_m, *,
 
     ``settings`` default: :func:`servo_settings` of the device's pneumatics.
     ``hide=(start_s, end_s)`` hides the tip mark from the camera meanwhile
-    (times from the run's start).
+    (times from the run's start). ``solver``: the inverse kinematics the
+    controller inverts (default the paper model's).
     """
     target = np.asarray(target_m, float).reshape(2)
     ctl = ServoController(nominal, settings_for(device, settings), solver=solver)
@@ -243,7 +248,8 @@ def servo_step(nominal: EndEffectorDesign, device: SimulatedDevice, target_m, *,
     u = target / max(np.linalg.norm(target), 1e-12)
     along = (rec.tip_m[after, :2] - target) @ u
     overshoot = float(max(0.0, along.max())) if along.size else 0.0
-    return StepResult(target, device_reachable(device.design, target), ol_tip, ol_err,
+    reachable = device_reachable(device.design, target, device.model)
+    return StepResult(target, reachable, ol_tip, ol_err,
                       _angle_deg(target, ol_tip[:2]), float(err[tail].mean()), settling,
                       overshoot, rec.setpoints_pa[-1], rec.lost_frames, rec, rest_s)
 
@@ -314,9 +320,11 @@ class PathResult:
 
 def servo_path(nominal: EndEffectorDesign, make: Callable[[], SimulatedDevice],
                points_m, shape: str, *, speed_m_s: float = 5 * MM, closed: bool,
-               settings: ServoSettings | None = None, approach_s: float = 1.0) -> PathResult:
+               settings: ServoSettings | None = None, approach_s: float = 1.0,
+               solver=None) -> PathResult:
     """Follow the path at ``speed_m_s``, closed loop and open loop, each on a fresh device
-    (``settings`` default: :func:`servo_settings` of the device's pneumatics).
+    (``settings`` default: :func:`servo_settings` of the device's pneumatics; ``solver``
+    the inverse kinematics the controller inverts, default the paper model's).
 
     Each run first holds the path's start for ``approach_s`` (so both start
     from the tip at rest there), then moves; the errors are over the moving part.
@@ -330,7 +338,7 @@ def servo_path(nominal: EndEffectorDesign, make: Callable[[], SimulatedDevice],
     for loop_closed in (True, False):
         with make() as dev:
             ctl = ServoController(nominal, settings_for(dev, settings),
-                                  closed_loop=loop_closed)
+                                  closed_loop=loop_closed, solver=solver)
             recs.append(run_loop(dev, ctl, schedule, approach_s + duration))
     rec_c, rec_o = recs
     moving = rec_c.time_s >= approach_s

@@ -77,13 +77,15 @@ def session_steps(record: LoopRecord, nominal: EndEffectorDesign) -> list[Sessio
 
 
 def target_tour(nominal: EndEffectorDesign, device: SimulatedDevice, targets_m, *,
-                hold_s: float = 1.0, settings: ServoSettings | None = None) -> LoopRecord:
-    """Closed loop to each target in turn, ``hold_s`` at each (a session to calibrate on)."""
+                hold_s: float = 1.0, settings: ServoSettings | None = None,
+                solver=None) -> LoopRecord:
+    """Closed loop to each target in turn, ``hold_s`` at each (a session to calibrate on;
+    ``solver``: the inverse kinematics the controller inverts, default the paper model's)."""
     targets = np.asarray(targets_m, float).reshape(-1, 2)
     check_range("hold", hold_s, "s", 0.1, 60.0)
     if not np.all(np.isfinite(targets)):
         raise InputError("every target must be two finite numbers of m")
-    ctl = ServoController(nominal, settings_for(device, settings))
+    ctl = ServoController(nominal, settings_for(device, settings), solver=solver)
 
     def schedule(t: float) -> np.ndarray:
         return targets[min(int(t / hold_s), len(targets) - 1)]
