@@ -71,12 +71,18 @@ def test_arrow_keys_move_the_knob_not_only_the_ghost(browser, server):
         assert ky == pytest.approx(py, abs=1)
 
 
+def press_stick(page):
+    """The mouse pressed at the stick pad's centre: the pad's box and that centre."""
+    pad = box(page, "#stick")
+    cx, cy = centre(pad)
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    return pad, cx, cy
+
+
 def test_knob_at_full_deflection_stays_on_its_pad(browser, server):
     with open_page(browser, server) as page:
-        pad = box(page, "#stick")
-        cx, cy = centre(pad)
-        page.mouse.move(cx, cy)
-        page.mouse.down()
+        pad, _, _ = press_stick(page)
         page.mouse.move(pad["x"] + pad["width"] + 40, pad["y"] + pad["height"] + 40, steps=8)
         wait_for(lambda: page.evaluate("() => window.softcath.lastSent && "
                                        "window.softcath.lastSent[0] === 512 && "
@@ -188,10 +194,7 @@ def test_a_click_on_a_view_that_was_just_pushed_sets_no_target(browser, server):
 
 def test_a_banner_under_a_held_stick_does_not_make_it_jump(browser, server):
     with open_page(browser, server) as page:
-        pad = box(page, "#stick")
-        cx, cy = centre(pad)
-        page.mouse.move(cx, cy)
-        page.mouse.down()
+        pad, cx, cy = press_stick(page)
         x0, y0 = cx + 0.2 * pad["width"], cy - 0.2 * pad["height"]
         page.mouse.move(x0, y0, steps=4)
         sent = page.evaluate("() => window.softcath.lastSent")
