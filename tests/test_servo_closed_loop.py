@@ -80,8 +80,9 @@ def _cli(*args):
 
 
 def test_servo_command_reports_the_figures():
+    # the paper's backbone, on which issue 13's tenfold was measured (docs/closed-loop.md)
     r = _cli("servo", "--target-mm", "6", "-4", "--pneumatics", "lag", "--duration-s", "1.0",
-             "--seed", "2", "--json")
+             "--seed", "2", "--device-model", "paper", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     for key in ("target_mm", "open_loop_error_mm", "closed_loop_error_mm", "settling_ms",
@@ -96,16 +97,35 @@ def test_servo_command_reports_the_figures():
 
 
 def test_the_controller_inverts_the_devices_backbone_model_unless_told():
-    # a device on the Cosserat rod: the controller inverts the rod too (seed 0 at
-    # (-5, 4) mm measured 0.92 mm open loop, 0.052 mm closed loop, docs/closed-loop.md)
+    # by default the device runs on the Cosserat rod, and the controller inverts the rod
+    # too (seed 0 at (-5, 4) mm measured 0.92 mm open loop, 0.051 mm closed loop,
+    # docs/closed-loop.md)
     r = _cli("servo", "--target-mm", "-5", "4", "--pneumatics", "lag", "--duration-s", "1.0",
-             "--device-model", "rod", "--json")
+             "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["device"]["model"] == "rod" and d["device"]["controller_model"] == "rod"
     assert d["closed_loop_error_mm"] * 10 <= d["open_loop_error_mm"]
     bad = _cli("servo", "--target-mm", "6", "4", "--controller-model", "beam")
     assert bad.returncode == 2 and "--controller-model" in bad.stderr
+
+
+def test_a_closed_loop_trace_lies_in_the_workspace_of_the_model_the_controller_inverts():
+    from softcath import PAPER_PROTOTYPE
+    from softcath.inverse import get_solver
+    from softcath.units import MM
+
+    # quick: the paper's backbone, 50 mm/s; the path is the circle at 80 % of the inradius
+    r = _cli("trace", "circle", "--closed-loop", "--pneumatics", "lag", "--device-model",
+             "paper", "--speed-mm-s", "50", "--json")
+    assert r.returncode == 0, r.stderr
+    radius = np.linalg.norm(json.loads(r.stdout)["targets_mm"], axis=1)
+    # (the command's design: the prototype, for trace's default --model rod)
+    inradius = {m: get_solver(PAPER_PROTOTYPE, m).workspace.inradius_m / MM
+                for m in ("paper", "rod")}
+    assert inradius["rod"] > inradius["paper"] + 1.0  # 10.2 against 7.9 mm: they differ
+    # not --model's workspace (the rod's by default), which this device cannot reach
+    assert np.allclose(radius, 0.8 * inradius["paper"], atol=1e-3)
 
 
 def _pair_switches(rec, last_s):

@@ -59,7 +59,8 @@ def register(sub) -> None:
                    help="circle radius, mm (default: 80%% of the hexagon's inradius)")
     p.add_argument("--closed-loop", action="store_true",
                    help="follow the path on a simulated mismatched device, closed loop on its "
-                        "camera, against open loop (softcath servo's device flags)")
+                        "camera, against open loop (softcath servo's device flags; the path "
+                        "lies in the workspace of --controller-model, not --model)")
     p.add_argument("--speed-mm-s", type=float, default=5.0,
                    help="with --closed-loop: speed along the path, mm/s (default 5)")
     from .servo_cmd import add_device_args
@@ -188,7 +189,14 @@ def _trace(args) -> Output:
     from ..inverse import trajectory as tj
 
     method = _check_method(args.method)
-    solver = _solver(args)
+    if args.closed_loop:
+        from .servo_cmd import controller_solver
+
+        # the path inside the workspace of the model the controller inverts (the
+        # device's by default), not --model's: the rod reaches 2-5 mm farther
+        solver = controller_solver(args, load_design_arg(args))
+    else:
+        solver = _solver(args)
     ws = solver.workspace
     if args.shape == "line":
         if args.center_mm is not None or args.radius_mm is not None:

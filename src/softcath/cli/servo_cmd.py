@@ -14,12 +14,12 @@ from ..errors import InputError
 from ..units import MM, MS
 from ._common import Output, add_command, format_table, load_design_arg
 
-__all__ = ["register", "add_device_args", "closed_loop_trace"]
+__all__ = ["register", "add_device_args", "closed_loop_trace", "controller_solver"]
 
 
 def add_device_args(p) -> None:
     """The flags that describe the simulated device and the controller's options."""
-    from ..kinematics.models import BACKBONE_MODELS
+    from ..kinematics.models import BACKBONE_MODELS, DEFAULT_BACKBONE
 
     p.add_argument("--mismatch", type=float, default=15.0, metavar="PCT",
                    help="the device's uncertain parameters drawn within +-PCT %% of the design, "
@@ -28,8 +28,9 @@ def add_device_args(p) -> None:
                    "(default 0)")
     p.add_argument("--device-design", metavar="FILE", default=None,
                    help="the device's own design TOML instead of a drawn mismatch")
-    p.add_argument("--device-model", choices=BACKBONE_MODELS, default="paper",
-                   help="the backbone model the simulated device runs on (default paper)")
+    p.add_argument("--device-model", choices=BACKBONE_MODELS, default=DEFAULT_BACKBONE,
+                   help=f"the backbone model the simulated device runs on (default "
+                        f"{DEFAULT_BACKBONE}, as --model's)")
     p.add_argument("--controller-model", choices=BACKBONE_MODELS, default=None,
                    help="the backbone model the controller inverts (default: the device's, "
                         "so that the mismatch is the drawn parameters alone)")
@@ -83,7 +84,7 @@ def _controller_model(args) -> str:
     return args.device_model if args.controller_model is None else args.controller_model
 
 
-def _controller_solver(args, design):
+def controller_solver(args, design):
     """The inverse kinematics the controller inverts (``--controller-model``)."""
     from ..inverse import get_solver
 
@@ -146,7 +147,7 @@ def _servo(args) -> Output:
     with make() as dev:
         res = servo_step(design, dev, target * MM, settings=_settings(args),
                          duration_s=0.1 + args.duration_s, hide=hide,
-                         solver=_controller_solver(args, design))
+                         solver=controller_solver(args, design))
     data = res.summary()
     data["device"] = info
     record_text = _record(recorder, design, res.record, data)
@@ -180,6 +181,8 @@ def _servo(args) -> Output:
 
 def closed_loop_trace(args, design, targets, shape: str) -> Output:
     """``softcath trace line|circle --closed-loop``: the path followed on a simulated device."""
+    import numpy as np
+
     from ..sim.closed_loop import servo_path
 
     speed = args.speed_mm_s
@@ -192,9 +195,10 @@ def closed_loop_trace(args, design, targets, shape: str) -> Output:
                          "loop...\n")
     res = servo_path(design, make, targets, shape, speed_m_s=speed * MM,
                      closed=shape == "circle", settings=_settings(args),
-                     solver=_controller_solver(args, design))
+                     solver=controller_solver(args, design))
     data = res.summary()
     data["device"] = info
+    data["targets_mm"] = (np.asarray(targets) / MM).round(4).tolist()
     record_text = _record(recorder, design, res.closed, data)
     text = format_table([
         ("path", f"{shape}, {speed:g} mm/s, {data['frames']} frames"),
@@ -258,7 +262,7 @@ def _tour(args, design) -> Output:
         raise InputError(f"--tour = {args.tour} targets is out of range; allowed 1 to 200")
     if not (math.isfinite(args.hold_s) and 0.1 <= args.hold_s <= 60):
         raise InputError(f"--hold-s = {args.hold_s} s is out of range; allowed [0.1, 60] s")
-    targets = seeded_targets(_controller_solver(args, design).workspace, args.tour,
+    targets = seeded_targets(controller_solver(args, design).workspace, args.tour,
                              seed=args.seed)
     _, info, make = _devices(args, design)
     recorder = _recorder(args, design, info, f"servo --tour {args.tour}")
@@ -266,7 +270,7 @@ def _tour(args, design) -> Output:
         sys.stderr.write(f"leading the tip to {args.tour} targets, {args.hold_s:g} s each...\n")
     with make() as dev:
         rec = target_tour(design, dev, targets, hold_s=args.hold_s, settings=_settings(args),
-                          solver=_controller_solver(args, design))
+                          solver=controller_solver(args, design))
     # the tip's distance from its target at the end of each hold
     ends = np.minimum(np.searchsorted(rec.time_s, (np.arange(args.tour) + 1) * args.hold_s,
                                       side="left") - 1, len(rec.time_s) - 1)
