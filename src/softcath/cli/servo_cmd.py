@@ -262,15 +262,15 @@ def _tour(args, design) -> Output:
         raise InputError(f"--tour = {args.tour} targets is out of range; allowed 1 to 200")
     if not (math.isfinite(args.hold_s) and 0.1 <= args.hold_s <= 60):
         raise InputError(f"--hold-s = {args.hold_s} s is out of range; allowed [0.1, 60] s")
-    targets = seeded_targets(controller_solver(args, design).workspace, args.tour,
-                             seed=args.seed)
+    solver = controller_solver(args, design)
+    targets = seeded_targets(solver.workspace, args.tour, seed=args.seed)
     _, info, make = _devices(args, design)
     recorder = _recorder(args, design, info, f"servo --tour {args.tour}")
     if not args.json:
         sys.stderr.write(f"leading the tip to {args.tour} targets, {args.hold_s:g} s each...\n")
     with make() as dev:
         rec = target_tour(design, dev, targets, hold_s=args.hold_s, settings=_settings(args),
-                          solver=controller_solver(args, design))
+                          solver=solver)
     # the tip's distance from its target at the end of each hold
     ends = np.minimum(np.searchsorted(rec.time_s, (np.arange(args.tour) + 1) * args.hold_s,
                                       side="left") - 1, len(rec.time_s) - 1)

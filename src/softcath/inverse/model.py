@@ -587,17 +587,18 @@ def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
     used (M,) and the forward evaluations (M,).
     """
     m = len(v)
+    sectors = np.asarray(sectors)
     p_out = np.zeros((m, 3))
     tips_out = np.zeros((m, 3))
     reached = np.zeros(m, bool)
-    sector_out = np.asarray(sectors)[:, 0].copy()
+    sector_out = sectors[:, 0].copy()
     evals = np.zeros(m, int)
-    attempts = [(col, mid) for col in range(np.shape(sectors)[1]) for mid in (False, True)]
+    attempts = [(col, mid) for col in range(sectors.shape[1]) for mid in (False, True)]
     for col, mid in attempts:
         rows = np.nonzero(~reached)[0]
         if rows.size == 0:
             break
-        pair = prob.pairs[np.asarray(sectors)[rows, col]]
+        pair = prob.pairs[sectors[rows, col]]
         third = 3 - pair[:, 0] - pair[:, 1]
         held = prob.low_pa[third]
 
@@ -621,7 +622,7 @@ def solve_cocontraction(prob: ModelProblem, v: np.ndarray, sectors: np.ndarray,
         p_out[hit] = p
         tips_out[hit] = tips[ok]
         reached[hit] = True
-        sector_out[hit] = np.asarray(sectors)[hit, col]
+        sector_out[hit] = sectors[hit, col]
     return p_out, tips_out, reached, sector_out, evals
 
 

@@ -461,7 +461,6 @@ class IKSolver:
         idx = np.nonzero(band)[0]
         sector = np.asarray(res.sector).copy()
         order = self._cocontraction_order(v[idx], sector[idx])
-        rows = np.arange(idx.size)
         p, tips, ok, used, evals = solve_cocontraction(self._on_model, v[idx], order,
                                                        start_pa[idx])
         hit = idx[ok]
@@ -476,7 +475,7 @@ class IKSolver:
         converged = np.asarray(res.converged, bool).copy()
         converged[hit] = True
         iterations = np.asarray(res.iterations).copy()
-        iterations[idx] += evals[rows]
+        iterations[idx] += evals
         predicted = res.predicted_tip_m
         residual = np.asarray(res.residual_m, float).copy()
         if predicted is not None:
