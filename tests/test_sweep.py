@@ -42,6 +42,12 @@ MODEL = "tondu"
 SAME = 1e-12
 
 
+def paper_sweep(space, **kw):
+    """:func:`run_sweep` on the paper's scheme (section 4), the backbone these tests'
+    figures and :func:`evaluate_design_reference` are of (the library's default is the rod)."""
+    return run_sweep(space, backbone="paper", **kw)
+
+
 def small_space():
     return build_designs(PAPER_PROTOTYPE, [parse_grid("muscle_offset_mm=3.5:5.5:3")],
                          [parse_random("braid_angle_deg=30:40")], samples=2, seed=4)
@@ -148,7 +154,7 @@ def test_figures_follow_the_design():
     # section 4) and so a smaller workspace, but a larger blocked tip force F_b a / L.
     space = build_designs(PAPER_PROTOTYPE, [parse_grid("muscle_offset_mm=3,6")])
     model = LinearMuscle()
-    res = run_sweep(space, pressures=20, model=model, workers=1, backbone="paper")
+    res = paper_sweep(space, pressures=20, model=model, workers=1)
     t = res.table
     assert res.model == "linear-double"
     assert t["max_deflection_mm"][0] > t["max_deflection_mm"][1]
@@ -166,9 +172,8 @@ def test_figures_follow_the_design():
 
 def test_local_pool_equals_in_process():
     space = small_space()
-    one = run_sweep(space, pressures=15, model=MODEL, workers=1, backbone="paper")
-    two = run_sweep(space, pressures=15, model=MODEL, workers=2, chunk_size=2,
-                    backbone="paper")
+    one = paper_sweep(space, pressures=15, model=MODEL, workers=1)
+    two = paper_sweep(space, pressures=15, model=MODEL, workers=2, chunk_size=2)
     assert two.workers == 2 and two.chunks == 3
     for k in FIGURES:
         np.testing.assert_allclose(two.table[k], one.table[k], rtol=SAME, atol=0)
@@ -177,15 +182,14 @@ def test_local_pool_equals_in_process():
 def test_dask_cluster_equals_local():
     distributed = pytest.importorskip("dask.distributed")
     space = small_space()
-    local = run_sweep(space, pressures=15, model=MODEL, workers=1, curves=True,
-                      backbone="paper")
+    local = paper_sweep(space, pressures=15, model=MODEL, workers=1, curves=True)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
                                   protocol="tcp", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
-        dist = run_sweep(space, pressures=15, model=MODEL, scheduler=address, curves=True,
-                         chunk_size=2, backbone="paper")
+        dist = paper_sweep(space, pressures=15, model=MODEL, scheduler=address, curves=True,
+                           chunk_size=2)
     assert dist.runner == f"dask {address}" and dist.workers == 2 and dist.chunks == 3
     for k in ("converged", "design_id", *space.names):
         np.testing.assert_array_equal(dist.table[k], local.table[k])
@@ -201,10 +205,10 @@ def test_unreachable_scheduler_and_bad_address():
 
     space = build_designs(PAPER_PROTOTYPE)
     with pytest.raises(InputError, match="tcp://HOST:PORT"):
-        run_sweep(space, pressures=5, model=MODEL, scheduler="localhost:1", backbone="paper")
+        paper_sweep(space, pressures=5, model=MODEL, scheduler="localhost:1")
     with pytest.raises(BackendError, match="cannot reach the Dask scheduler"):
-        run_sweep(space, pressures=5, model=MODEL, scheduler="tcp://127.0.0.1:9",
-                  connect_timeout_s=1.0, backbone="paper")
+        paper_sweep(space, pressures=5, model=MODEL, scheduler="tcp://127.0.0.1:9",
+                    connect_timeout_s=1.0)
 
 
 def test_progress_bar_lines():
@@ -225,8 +229,7 @@ def test_progress_bar_lines():
 def test_files_round_trip(tmp_path, suffix):
     if suffix == ".parquet":
         pytest.importorskip("pyarrow")
-    res = run_sweep(small_space(), pressures=10, model=MODEL, workers=1, curves=True,
-                    backbone="paper")
+    res = paper_sweep(small_space(), pressures=10, model=MODEL, workers=1, curves=True)
     path = tmp_path / f"s{suffix}"
     files = write_sweep(res, path)
     table, meta = read_sweep(path)
@@ -246,21 +249,18 @@ def test_files_round_trip(tmp_path, suffix):
 
 
 def test_bad_outputs_and_pressures(tmp_path):
-    res = run_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=1,
-                    backbone="paper")
+    res = paper_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=1)
     with pytest.raises(InputError, match="unknown format '.xlsx'"):
         write_sweep(res, tmp_path / "s.xlsx")
     with pytest.raises(InputError, match="does not exist"):
         write_sweep(res, tmp_path / "none" / "s.sqlite")
     with pytest.raises(InputError, match="pressures = 1 is out of range"):
-        run_sweep(build_designs(PAPER_PROTOTYPE), pressures=1, model=MODEL, workers=1,
-                  backbone="paper")
+        paper_sweep(build_designs(PAPER_PROTOTYPE), pressures=1, model=MODEL, workers=1)
     with pytest.raises(InputError, match="workers"):
-        run_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=0,
-                  backbone="paper")
+        paper_sweep(build_designs(PAPER_PROTOTYPE), pressures=5, model=MODEL, workers=0)
     with pytest.raises(InputError, match=r"\[0, 827\] kPa"):
-        run_sweep(build_designs(PAPER_PROTOTYPE), pressures=np.array([0.0, 900e3]),
-                  model=MODEL, workers=1, backbone="paper")
+        paper_sweep(build_designs(PAPER_PROTOTYPE), pressures=np.array([0.0, 900e3]),
+                    model=MODEL, workers=1)
 
 
 # --------------------------------------------------------------------------- command
